@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ulpes_common</name>
+  <version>0.1.0</version>
+  <description>Shared plumbing of ULPES-Sim: declared parameter specs with validation, topic names and QoS, lock-step helpers.</description>
+  <maintainer email="dev@ulpes-sim.invalid">ULPES-Sim developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

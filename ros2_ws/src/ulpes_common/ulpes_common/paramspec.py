@@ -1,0 +1,146 @@
+"""Declared parameters: one table per node, with description, unit and valid range (no rclpy).
+
+A node's parameters are a tuple of :class:`ParamSpec`. The same table is used to declare the ROS
+parameters (``ulpes_common.ros_params.declare_parameters``), to document them, and to validate
+values in pure code and tests (:func:`validate`). A bad value raises :class:`ParameterError`,
+whose message names the parameter, the value and the allowed range.
+
+Per-joint arrays have ``length=2`` ([shoulder, elbow]); the range applies to every element.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its allowed range (or an inconsistent combination)."""
+
+    def __init__(self, name: str, value: Any, allowed: str):
+        self.name, self.value, self.allowed = name, value, allowed
+        super().__init__(f"parameter '{name}' = {value!r} is invalid: allowed {allowed}")
+
+
+def _fmt(x: float) -> str:
+    return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:g}"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter.
+
+    ``low``/``high`` bound numbers (inclusive unless ``low_open``/``high_open``); ``choices``
+    restricts strings; ``length`` makes it a fixed-length float array (or None: any length)."""
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] | None = None
+    length: int | None = None
+
+    @property
+    def is_array(self) -> bool:
+        return isinstance(self.default, (list, tuple))
+
+    def allowed(self) -> str:
+        """Human-readable allowed range, e.g. ``(0, inf) N*m`` or ``one of: uptac, ipd``."""
+        if self.choices is not None:
+            return "one of: " + ", ".join(self.choices)
+        if isinstance(self.default, bool):
+            return "true or false"
+        if isinstance(self.default, str):
+            return "a string"
+        if self.is_array and self.default and isinstance(self.default[0], str):
+            return "a list of strings"
+        rng = (("(" if self.low_open or self.low == -math.inf else "[") + _fmt(self.low) + ", "
+               + _fmt(self.high) + (")" if self.high_open or self.high == math.inf else "]"))
+        if self.is_array:
+            n = f"{self.length} values" if self.length else "values"
+            rng = f"{n}, each in {rng}"
+        return rng + (f" {self.unit}" if self.unit else "")
+
+    def _check_number(self, x: Any) -> bool:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            return False
+        if x < self.low or (self.low_open and x == self.low):
+            return False
+        if x > self.high or (self.high_open and x == self.high):
+            return False
+        return True
+
+    def check(self, value: Any) -> Any:
+        """Return the value (arrays as tuples of float) or raise ParameterError."""
+        bad = ParameterError(self.name, value, self.allowed())
+        if self.choices is not None:
+            if value not in self.choices:
+                raise bad
+            return value
+        if isinstance(self.default, bool):
+            if not isinstance(value, bool):
+                raise bad
+            return value
+        if isinstance(self.default, str):
+            if not isinstance(value, str):
+                raise bad
+            return value
+        if self.is_array:
+            if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+                try:
+                    value = list(value)  # numpy arrays, array.array
+                except TypeError:
+                    raise bad from None
+            if self.length is not None and len(value) != self.length:
+                raise bad
+            if self.default and isinstance(self.default[0], str):
+                if not all(isinstance(v, str) for v in value):
+                    raise bad
+                return tuple(value)
+            if not all(self._check_number(v) for v in value):
+                raise bad
+            return tuple(float(v) for v in value)
+        if isinstance(self.default, int):
+            if isinstance(value, bool) or not isinstance(value, int) or not self._check_number(value):
+                raise bad
+            return int(value)
+        if not self._check_number(value):
+            raise bad
+        return float(value)
+
+    def doc_line(self) -> str:
+        """One markdown table row: name | default | unit | allowed | description."""
+        return (f"| `{self.name}` | `{self.default}` | {self.unit or '-'} | {self.allowed()} | "
+                f"{self.description} |")
+
+
+def defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    return {s.name: s.check(s.default) for s in specs}
+
+
+def validate(specs: Iterable[ParamSpec], values: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults overridden by ``values``, each checked; unknown names raise ParameterError."""
+    specs = tuple(specs)
+    known = {s.name: s for s in specs}
+    values = dict(values or {})
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ParameterError(unknown[0], values[unknown[0]],
+                             "a declared parameter name (known: " + ", ".join(sorted(known)) + ")")
+    return {s.name: s.check(values.get(s.name, s.default)) for s in specs}
+
+
+def require(condition: bool, name: str, value: Any, allowed: str) -> None:
+    """Cross-parameter check: raise ParameterError(name, value, allowed) unless condition."""
+    if not condition:
+        raise ParameterError(name, value, allowed)
+
+
+def doc_table(specs: Iterable[ParamSpec]) -> str:
+    rows = ["| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
+    rows += [s.doc_line() for s in specs]
+    return "\n".join(rows)

@@ -1,0 +1,86 @@
+"""Declare a node's ParamSpec table as ROS 2 parameters, read and validate them.
+
+This is the one place where parameter tables meet rclpy: each node calls
+``declare_parameters(node, SPECS)`` once at start. Every parameter gets a descriptor with its
+description, unit and allowed range (visible in ``ros2 param describe`` and Foxglove). A bad value
+(from a scenario YAML or ``--ros-args -p``) logs the parameter, its value and the allowed range,
+and stops the node with exit status 2.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+
+from ulpes_common.paramspec import ParameterError, ParamSpec
+
+EXIT_BAD_PARAMETER = 2
+
+
+def _declared_type(spec: ParamSpec) -> Parameter.Type:
+    d = spec.default
+    if isinstance(d, bool):
+        return Parameter.Type.BOOL
+    if isinstance(d, int):
+        return Parameter.Type.INTEGER
+    if isinstance(d, float):
+        return Parameter.Type.DOUBLE
+    if isinstance(d, str):
+        return Parameter.Type.STRING
+    if (d and isinstance(d[0], str)) or (not d and spec.length is None):
+        return Parameter.Type.STRING_ARRAY
+    if d and all(isinstance(v, bool) for v in d):
+        return Parameter.Type.BOOL_ARRAY
+    return Parameter.Type.DOUBLE_ARRAY
+
+
+def _ros_default(spec: ParamSpec) -> Any:
+    d = spec.default
+    if isinstance(d, (list, tuple)):
+        if _declared_type(spec) == Parameter.Type.DOUBLE_ARRAY:
+            return [float(v) for v in d]
+        return list(d)
+    return d
+
+
+def _coerce(spec: ParamSpec, value: Any) -> Any:
+    # YAML writes `1` for 1.0 and `[20, 10]` for [20.0, 10.0]: accept ints where floats are declared.
+    if _declared_type(spec) == Parameter.Type.DOUBLE and isinstance(value, int) \
+            and not isinstance(value, bool):
+        return float(value)
+    if _declared_type(spec) == Parameter.Type.DOUBLE_ARRAY and value is not None:
+        try:
+            return [float(v) for v in value]
+        except (TypeError, ValueError):
+            return value
+    return value
+
+
+def declare_parameters(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """Declare, read and validate; returns {name: checked value}. Bad value -> SystemExit(2)."""
+    values: dict[str, Any] = {}
+    for spec in specs:
+        descriptor = ParameterDescriptor(
+            name=spec.name, description=f"{spec.description} [{spec.unit or '-'}]",
+            additional_constraints=f"allowed: {spec.allowed()}", read_only=True,
+            dynamic_typing=True)
+        try:
+            default = _ros_default(spec)
+            if default == []:  # rclpy cannot infer a type from an empty list
+                default = _declared_type(spec)
+            raw = node.declare_parameter(spec.name, default, descriptor).value
+            if raw is None and isinstance(spec.default, (list, tuple)):
+                raw = []
+            values[spec.name] = spec.check(_coerce(spec, raw))
+        except ParameterError as exc:
+            fail(node, exc)
+        except Exception as exc:  # rclpy's own type errors: report them the same way
+            fail(node, ParameterError(spec.name, getattr(exc, "args", [exc])[0], spec.allowed()))
+    return values
+
+
+def fail(node, exc: Exception) -> None:
+    """Log a parameter error and stop the node (exit status 2)."""
+    node.get_logger().fatal(f"{node.get_name()}: {exc}")
+    raise SystemExit(EXIT_BAD_PARAMETER)

@@ -1,0 +1,57 @@
+"""Topic names and QoS of the ULPES-Sim graph (a contract that tools and tests rely on).
+
+No rclpy import at module level beyond the QoS helper, so the names can be used by ROS-free tools.
+"""
+from __future__ import annotations
+
+CLOCK = "/clock"
+EXO_JOINT_STATES = "/ulpes/exo/joint_states"
+PATIENT_JOINT_STATES = "/ulpes/patient/joint_states"
+INTERACTION = "/ulpes/plant/interaction"
+TORQUE_COMMAND = "/ulpes/exo/torque_command"
+ASSIST_REFERENCE = "/ulpes/outer/assist_reference"
+CYCLE_REPORT = "/ulpes/outer/cycle"
+INNER_STATE = "/ulpes/inner/state"
+DIAGNOSTICS = "/diagnostics"
+ROSOUT = "/rosout"
+
+EXO_JOINT_NAMES = ("exo_shoulder", "exo_elbow")
+PATIENT_JOINT_NAMES = ("patient_shoulder", "patient_elbow")
+
+#: Every topic of the graph with its type (what the recorder subscribes to from the start).
+GRAPH_TOPICS = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    EXO_JOINT_STATES: "sensor_msgs/msg/JointState",
+    PATIENT_JOINT_STATES: "sensor_msgs/msg/JointState",
+    INTERACTION: "ulpes_msgs/msg/Interaction",
+    TORQUE_COMMAND: "ulpes_msgs/msg/JointTorqueCommand",
+    ASSIST_REFERENCE: "ulpes_msgs/msg/AssistReference",
+    CYCLE_REPORT: "ulpes_msgs/msg/CycleReport",
+    INNER_STATE: "ulpes_msgs/msg/InnerLoopState",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    ROSOUT: "rcl_interfaces/msg/Log",
+}
+
+#: Depth of the graph's publishers' history. Reliable + transient-local with this depth means a
+#: subscriber that matches a little late (discovery is asynchronous) still receives every
+#: lock-step message, so no step is lost at start-up; ~1 s of sim time at 1 kHz.
+GRAPH_HISTORY_DEPTH = 1000
+
+
+def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
+    """QoS of every per-step topic: reliable, transient-local, keep-last ``depth``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds (the lock-step key; exact, no floats)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns: int, stamp) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)

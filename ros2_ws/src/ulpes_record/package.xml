@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ulpes_record</name>
+  <version>0.1.0</version>
+  <description>Recording and inspection for ULPES-Sim: a generic MCAP recorder node (rosbag2 layout) and a ROS-free bag reader with metrics and plots.</description>
+  <maintainer email="dev@ulpes-sim.invalid">ULPES-Sim developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ulpes_common</exec_depend>
+  <exec_depend>ulpes_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,36 @@
+#!/usr/bin/env python3
+"""Run the whole ULPES-Sim test suite (unit, integration, fault tests), headless.
+
+    python3 scripts/run_tests.py [pytest arguments ...]
+
+Sets up the environment first (scripts/_bootstrap.py: venv, ROS 2 wheels, colcon build; a no-op
+when nothing changed). With no arguments it runs every package's ``test/`` folder and the
+repository's ``tests/``; any arguments are passed to pytest unchanged (e.g. ``-k funnel``,
+``-m "not integration"``, a path). Exit code 5 (no tests collected) is reported as a failure.
+"""
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _bootstrap  # noqa: E402
+
+_bootstrap.ensure()
+
+import pytest  # noqa: E402  (available only inside the venv)
+
+REPO = _bootstrap.REPO
+os.chdir(REPO)
+# Integration tests pick their own ROS_DOMAIN_ID; discovery never leaves this machine.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+args = sys.argv[1:]
+if not any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in args):
+    args = [str(p.relative_to(REPO)) for p in sorted((REPO / "ros2_ws" / "src").glob("*/test"))] \
+        + ["tests"] + args
+code = pytest.main(args)
+if code == pytest.ExitCode.NO_TESTS_COLLECTED:
+    print("run_tests: no tests were collected; treating that as a failure", file=sys.stderr)
+    code = 1
+sys.exit(int(code))

@@ -1,0 +1,55 @@
+#!/usr/bin/env python3
+"""Start one ULPES-Sim node by itself, for users who wire their own graph.
+
+    python3 scripts/start_node.py plant|outer_loop|inner_loop|recorder [--params-file F] [--ros-args ...]
+
+The node runs in the foreground with the workspace environment (set up on first use). All nodes
+take ``use_sim_time`` from the params file (the scenario files set it for every node).
+"""
+import argparse
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _bootstrap  # noqa: E402
+
+#: node name -> (package, console script)
+NODES = {
+    "plant": ("ulpes_sim", "plant"),
+    "outer_loop": ("ulpes_control", "outer_loop"),
+    "inner_loop": ("ulpes_control", "inner_loop"),
+    "recorder": ("ulpes_record", "recorder"),
+}
+
+
+def node_command(name: str, params_file: str | None = None, ros_args: list[str] = ()) -> list[str]:
+    """argv that runs node ``name`` (inside the workspace environment)."""
+    package, script = NODES[name]
+    exe = _bootstrap.WS / "install" / package / "lib" / package / script
+    args = [str(_bootstrap._venv_python()), str(exe)]
+    extra = list(ros_args)
+    if extra and extra[0] == "--ros-args":
+        extra = extra[1:]
+    if params_file or extra:
+        args.append("--ros-args")
+        if params_file:
+            args += ["--params-file", str(params_file)]
+        args += extra
+    return args
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument("name", choices=sorted(NODES))
+    parser.add_argument("--params-file", help="ROS 2 parameter YAML (e.g. scenarios/case1.yaml)")
+    args, rest = parser.parse_known_args()
+    if args.params_file and not Path(args.params_file).is_file():
+        parser.error(f"--params-file {args.params_file}: no such file")
+    argv = node_command(args.name, args.params_file, rest)
+    os.execv(argv[0], argv)
+
+
+if __name__ == "__main__":
+    _bootstrap.ensure()
+    sys.exit(main())

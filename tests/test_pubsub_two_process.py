@@ -1,0 +1,65 @@
+"""Two processes exchange a ulpes_msgs type on a private ROS domain, localhost discovery only."""
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+PUBLISHER = r"""
+import time, rclpy
+from ulpes_msgs.msg import JointTorqueCommand
+rclpy.init()
+node = rclpy.create_node("test_publisher")
+pub = node.create_publisher(JointTorqueCommand, "/ulpes/test/command", 10)
+deadline = time.monotonic() + 20
+while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for k in range(20):
+    msg = JointTorqueCommand()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = k, 1000 * k
+    msg.effort = [0.5 * k, -0.25 * k]
+    pub.publish(msg)
+    time.sleep(0.01)
+time.sleep(1.0)
+rclpy.shutdown()
+"""
+
+SUBSCRIBER = r"""
+import sys, time, rclpy
+from rclpy.qos import QoSProfile
+from ulpes_msgs.msg import JointTorqueCommand
+rclpy.init()
+node = rclpy.create_node("test_subscriber")
+got = []
+node.create_subscription(JointTorqueCommand, "/ulpes/test/command", got.append, 10)
+deadline = time.monotonic() + 20
+while len(got) < 20 and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for m in got:
+    print(m.header.stamp.sec, m.header.stamp.nanosec, m.effort[0], m.effort[1])
+rclpy.shutdown()
+"""
+
+
+def test_two_processes_exchange_joint_torque_command(processes, ros_env):
+    sub = processes.start([sys.executable, "-c", SUBSCRIBER], ros_env)
+    pub = processes.start([sys.executable, "-c", PUBLISHER], ros_env)
+    out, _ = sub.communicate(timeout=40)
+    pub.wait(timeout=20)
+    assert sub.returncode == 0, out
+    rows = [line.split() for line in out.strip().splitlines() if line and line[0].isdigit()]
+    assert len(rows) == 20, out
+    for k, row in enumerate(rows):
+        assert (int(row[0]), int(row[1])) == (k, 1000 * k)
+        assert (float(row[2]), float(row[3])) == (0.5 * k, -0.25 * k)
+
+
+def test_other_domain_sees_nothing(processes, ros_env):
+    other = dict(ros_env, ROS_DOMAIN_ID=str(int(ros_env["ROS_DOMAIN_ID"]) + 1))
+    listener = SUBSCRIBER.replace("time.monotonic() + 20", "time.monotonic() + 3")
+    sub = processes.start([sys.executable, "-c", listener], other)
+    pub = processes.start([sys.executable, "-c", PUBLISHER.replace("+ 20", "+ 3")], ros_env)
+    out, _ = sub.communicate(timeout=30)
+    pub.wait(timeout=30)
+    assert sub.returncode == 0, out
+    assert not [l for l in out.splitlines() if l and l[0].isdigit()], out
