@@ -146,9 +146,19 @@ def _package_dirs() -> list[Path]:
 
 
 def _package_digest(pkg: Path) -> str:
+    """Hash of what a build of ``pkg`` depends on.
+
+    ament_python packages are built with --symlink-install: their modules are linked, so a .py
+    edit is live without a rebuild; only the packaging files (and the set of Python packages,
+    which setup.py's find_packages reads) need one. ament_cmake packages: every file."""
+    if (pkg / "setup.py").is_file():
+        files = [pkg / n for n in ("setup.py", "setup.cfg", "package.xml") if (pkg / n).is_file()]
+        files += sorted((pkg / "resource").glob("*"))
+        packages = sorted(str(p.parent.relative_to(pkg)) for p in pkg.rglob("__init__.py")
+                          if "test" not in p.parts)
+        return _digest(files, extra="\n".join(packages))
     files = [p for p in pkg.rglob("*") if p.is_file()
-             and "__pycache__" not in p.parts and not p.name.endswith(".pyc")
-             and ".pytest_cache" not in p.parts]
+             and "__pycache__" not in p.parts and not p.name.endswith(".pyc")]
     return _digest(files)
 
 

@@ -1,0 +1,56 @@
+"""Lock-step bookkeeping shared by the nodes (no rclpy): inputs keyed by their step stamp.
+
+In lock-step every message of step k carries the stamp t_k of the plant state it belongs to
+(integer nanoseconds, exact). A node answers step k only once every input of step k is in, so the
+result never depends on arrival order or machine load.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+
+class StampInbox:
+    """Latest messages per input, keyed by integer stamp; old stamps are discarded."""
+
+    def __init__(self, inputs: tuple[str, ...], max_pending: int = 2000):
+        self._slots: dict[str, dict[int, Any]] = {name: {} for name in inputs}
+        self._max_pending = max_pending
+
+    def put(self, name: str, stamp_ns: int, message: Any) -> None:
+        slot = self._slots[name]
+        slot[stamp_ns] = message
+        if len(slot) > self._max_pending:  # a peer that never answers must not grow memory
+            del slot[min(slot)]
+
+    def get(self, name: str, stamp_ns: int) -> Any:
+        return self._slots[name].get(stamp_ns)
+
+    def pending(self, name: str) -> list[int]:
+        return sorted(self._slots[name])
+
+    def discard_through(self, stamp_ns: int) -> None:
+        """Forget every input stamped at or before ``stamp_ns`` (that step is answered)."""
+        for slot in self._slots.values():
+            for s in [s for s in slot if s <= stamp_ns]:
+                del slot[s]
+
+
+class CachedCount:
+    """A graph query (e.g. publisher count) refreshed at most every ``period`` wall seconds.
+
+    Graph queries are cheap but not free; the per-step path asks this instead."""
+
+    def __init__(self, query: Callable[[], int], period: float = 0.5):
+        self._query, self._period = query, period
+        self._value, self._at = 0, -float("inf")
+
+    def __call__(self) -> int:
+        now = time.monotonic()
+        if now - self._at > self._period:
+            self._value, self._at = self._query(), now
+        return self._value
+
+    def refresh(self) -> int:
+        self._at = -float("inf")
+        return self()

@@ -1,0 +1,1 @@
+"""ulpes_control."""
