@@ -251,7 +251,7 @@ def ensure(reexec: bool = True) -> None:
     env[ENV_MARKER] = "1"
     env.setdefault("PYTHONUNBUFFERED", "1")
     py = str(_venv_python())
-    os.execve(py, [py, *sys.argv], env)
+    os.execve(py, [py, *sys.orig_argv[1:]], env)
 
 
 if __name__ == "__main__":

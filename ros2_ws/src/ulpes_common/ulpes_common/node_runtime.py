@@ -21,7 +21,7 @@ def request_shutdown(node, code: int = 0) -> None:
     node.context.try_shutdown()
 
 
-def make_executor(kind: str = "events"):
+def make_executor(kind: str = "single"):
     """The executor the graph uses. ``events`` is rclpy's EventsExecutor (3-4x less latency per
     message than the SingleThreadedExecutor here: ../shared/ENVIRONMENT.md); ``single`` is the
     classic one."""
@@ -41,7 +41,7 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
     node = None
     try:
         node = factory()
-        kind = executor_kind or getattr(node, "executor_kind", "events")
+        kind = executor_kind or getattr(node, "executor_kind", "single")
         executor = make_executor(kind)
         executor.add_node(node)
         try:

@@ -1,0 +1,303 @@
+"""The plant node: a thin ROS 2 adapter around ``ulpes_sim.plant_model.Plant``.
+
+It owns time. Lock-step mode (default), step k:
+  1. publish ``/clock`` = t_k and the joint states of step k (stamp t_k);
+  2. wait for the ``JointTorqueCommand`` stamped t_k and, while a publisher of it exists, the
+     ``AssistReference`` stamped t_k (the patient's muscle model follows its θ_d);
+  3. apply them (saturated, 2.4), publish ``Interaction`` (stamp t_k), integrate one Δ.
+A command missing after ``command_timeout`` wall seconds is a deadline miss: the safe command
+(zero motor torque) is applied, the miss counted and logged. A bad command (NaN/Inf, wrong size)
+for the pending step is rejected, counted, and the safe command used; one whose stamp answers no
+pending step is rejected and counted. Real-time mode steps on a wall-clock timer with the latest
+command instead of waiting.
+
+Joint-state ``effort`` at stamp t_k is the torque applied over [t_{k-1}, t_k] (motor torque τ_m
+for the exoskeleton, muscle torque τ_p for the patient): what the time-delay estimator needs.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from ulpes_common import topics
+from ulpes_common.lockstep import CachedCount
+from ulpes_common.node_runtime import main_for, request_shutdown
+from ulpes_common.paramspec import ParamSpec
+from ulpes_common.ros_params import declare_parameters
+from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
+from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant
+
+#: Parameters of the node's plumbing (the physics parameters are PLANT_PARAMS).
+NODE_PARAMS = (
+    ParamSpec("mode", "lockstep", "lockstep: wait for each step's command; realtime: pace to the "
+              "wall clock and use the latest command", choices=("lockstep", "realtime")),
+    ParamSpec("duration", 40.0, "sim time after which the run ends (0 = never)", "s", low=0.0),
+    ParamSpec("command_timeout", 2.0, "wall time to wait for a step's command before applying "
+              "the safe command (lock-step)", "s", low=0.0, low_open=True),
+    ParamSpec("on_timeout", "continue", "after a deadline miss: continue with the safe command, "
+              "or stop the run", choices=("continue", "stop")),
+    ParamSpec("startup.wait_for_publishers", (topics.TORQUE_COMMAND,),
+              "topics that must have a publisher before step 0 is published"),
+    ParamSpec("startup.timeout", 60.0, "wall time to wait for the start-up condition", "s",
+              low=0.0, low_open=True),
+    ParamSpec("seed", 0, "seed of the plant's random draws (Case 3 masses, noise, initial pose)",
+              low=0, high=2**31 - 1),
+    ParamSpec("gui", False, "open the pybullet GUI window"),
+    ParamSpec("diagnostics_period", 1.0, "sim time between /diagnostics summaries", "s",
+              low=0.0, low_open=True),
+    ParamSpec("executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events (the experimental EventsExecutor)", choices=("single", "events")),
+)
+
+_WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling
+
+
+class PlantNode(Node):
+    def __init__(self):
+        super().__init__("plant")
+        p = declare_parameters(self, NODE_PARAMS + PLANT_PARAMS)
+        self.executor_kind = p["executor"]
+        self._mode, self._timeout, self._stop_on_miss = (p["mode"], p["command_timeout"],
+                                                         p["on_timeout"] == "stop")
+        self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
+        self._startup_timeout = p["startup.timeout"]
+        plant_params = {s.name: p[s.name] for s in PLANT_PARAMS}
+        try:
+            self.plant = Plant(plant_params, seed=p["seed"], gui=p["gui"])
+        except ValueError as exc:  # ParameterError from cross-checks (unreachable pose, ...)
+            from ulpes_common.ros_params import fail
+            fail(self, exc)
+        self._dt_ns = int(round(self.plant.dt * 1e9))
+        self._end_step = (int(round(p["duration"] / self.plant.dt)) if p["duration"] > 0
+                          else None)
+        self._diag_every = max(1, int(round(p["diagnostics_period"] / self.plant.dt)))
+
+        qos = topics.graph_qos()
+        self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos)
+        self._pub_exo = self.create_publisher(JointState, topics.EXO_JOINT_STATES, qos)
+        self._pub_patient = self.create_publisher(JointState, topics.PATIENT_JOINT_STATES, qos)
+        self._pub_interaction = self.create_publisher(Interaction, topics.INTERACTION, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
+        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
+        self._reference_publishers = CachedCount(
+            lambda: self.count_publishers(topics.ASSIST_REFERENCE))
+
+        self._step = 0
+        self._command = None       # effort answering the pending step
+        self._reference = None     # AssistReference answering the pending step
+        self._latest_command = None  # real-time mode
+        self._deadline = math.inf
+        self._running = False
+        self._finished = False
+        self.counters = {"steps": 0, "deadline_misses": 0, "rejected_commands": 0,
+                         "late_commands": 0}
+        self._t_start_wall = time.monotonic()
+        self._t_run_wall = None
+
+        self._exo_msg = JointState(name=list(topics.EXO_JOINT_NAMES))
+        self._patient_msg = JointState(name=list(topics.PATIENT_JOINT_NAMES))
+        self._applied_motor = (0.0, 0.0)
+        self._applied_muscle = (0.0, 0.0)
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._watchdog = self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog, clock=steady)
+        self._pacer = None
+        if self._mode == "realtime":
+            self._pacer = self.create_timer(self.plant.dt, self._on_pace, clock=steady)
+        self.get_logger().info(
+            f"plant ready: {self._mode}, dt = {self.plant.dt * 1e3:g} ms, duration = "
+            f"{p['duration']:g} s; waiting for publishers on {self._startup_topics}")
+
+    # ----- time and state -------------------------------------------------------------------
+    def _stamp_ns(self) -> int:
+        return self._step * self._dt_ns
+
+    def _publish_state(self) -> None:
+        ns = self._stamp_ns()
+        clock = ClockMsg()
+        topics.ns_to_stamp(ns, clock.clock)
+        self._pub_clock.publish(clock)
+        m = self.plant.measure()
+        for msg, pos, vel, eff, pub in (
+                (self._exo_msg, m.exo_position, m.exo_velocity, self._applied_motor, self._pub_exo),
+                (self._patient_msg, m.patient_position, m.patient_velocity, self._applied_muscle,
+                 self._pub_patient)):
+            topics.ns_to_stamp(ns, msg.header.stamp)
+            msg.position = [float(pos[0]), float(pos[1])]
+            msg.velocity = [float(vel[0]), float(vel[1])]
+            msg.effort = [float(eff[0]), float(eff[1])]
+            pub.publish(msg)
+        self._command = None
+        self._reference = None
+        self._deadline = time.monotonic() + self._timeout
+
+    def _advance(self, command) -> None:
+        """Apply ``command`` (None = safe command) and the pending reference; integrate one Δ."""
+        ref = self._reference
+        desired_pos = tuple(ref.position) if ref is not None else None
+        desired_vel = tuple(ref.velocity) if ref is not None else None
+        try:
+            rec = self.plant.apply_and_step(command, desired_pos, desired_vel)
+        except InvalidCommand as exc:
+            self._reject(f"step {self._step}: {exc}")
+            rec = self.plant.apply_and_step(None, desired_pos, desired_vel)
+            command = None
+        msg = Interaction()
+        topics.ns_to_stamp(self._stamp_ns(), msg.header.stamp)
+        msg.assist_torque = [float(v) for v in rec.assist_torque]
+        msg.muscle_torque = [float(v) for v in rec.muscle_torque]
+        msg.tremor_torque = [float(v) for v in rec.tremor_torque]
+        msg.endpoint.x, msg.endpoint.y = float(rec.endpoint[0]), float(rec.endpoint[1])
+        msg.motor_torque = [float(v) for v in rec.motor_torque]
+        msg.movement_capability = float(rec.movement_capability)
+        msg.command_accepted = command is not None
+        self._pub_interaction.publish(msg)
+        self._applied_motor = msg.motor_torque.tolist()
+        self._applied_muscle = msg.muscle_torque.tolist()
+        self._step += 1
+        self.counters["steps"] = self._step
+        if self._step % self._diag_every == 0:
+            self._publish_diagnostics()
+        if self._end_step is not None and self._step >= self._end_step:
+            self._finish()
+        else:
+            self._publish_state()
+
+    def _finish(self, code: int = 0, reason: str = "duration reached") -> None:
+        if self._finished:
+            return
+        self._finished = True
+        self._running = False
+        self._publish_state()  # the final state, so every listener sees t_end
+        self._publish_diagnostics()
+        # Data leaves at publish(); a short linger lets DDS finish any resend before the writers go.
+        time.sleep(0.2)
+        wall = time.monotonic() - (self._t_run_wall or self._t_start_wall)
+        sim = self._step * self.plant.dt
+        self.get_logger().info(
+            f"run finished ({reason}): {self._step} steps = {sim:.3f} s sim in {wall:.1f} s wall "
+            f"(real-time factor {sim / wall if wall > 0 else 0:.2f}); " + ", ".join(
+                f"{k} = {v}" for k, v in self.counters.items() if k != "steps"))
+        request_shutdown(self, code)
+
+    # ----- inputs ---------------------------------------------------------------------------
+    def _reject(self, why: str) -> None:
+        self.counters["rejected_commands"] += 1
+        self.get_logger().error(f"rejected torque command ({why}); safe command used",
+                                throttle_duration_sec=1.0)
+
+    def _on_command(self, msg: JointTorqueCommand) -> None:
+        if not self._running:
+            return
+        stamp = topics.stamp_to_ns(msg.header.stamp)
+        effort = msg.effort
+        if self._mode == "realtime":
+            if stamp != self._stamp_ns():
+                self.counters["late_commands"] += 1
+            self._latest_command = effort
+            return
+        if stamp != self._stamp_ns():
+            self.counters["rejected_commands"] += 1
+            self.get_logger().error(
+                f"rejected torque command stamped {stamp * 1e-9:.3f} s: it answers no pending "
+                f"step (pending {self._stamp_ns() * 1e-9:.3f} s)", throttle_duration_sec=1.0)
+            return
+        if self._command is not None:
+            return  # duplicate answer to this step: the first one counts
+        if len(effort) != 2 or not all(math.isfinite(v) for v in effort):
+            self._reject(f"step {self._step}: effort {list(effort)} must be 2 finite values")
+            self._advance(None)
+            return
+        self._command = (float(effort[0]), float(effort[1]))
+        self._try_advance()
+
+    def _on_reference(self, msg: AssistReference) -> None:
+        if self._running and topics.stamp_to_ns(msg.header.stamp) == self._stamp_ns():
+            self._reference = msg
+            self._try_advance()
+
+    def _try_advance(self) -> None:
+        if self._command is None:
+            return
+        if self._reference is None and self._reference_publishers() > 0:
+            return
+        self._advance(self._command)
+
+    # ----- timers ---------------------------------------------------------------------------
+    def _on_watchdog(self) -> None:
+        if self._finished:
+            return
+        if not self._running:
+            missing = [t for t in self._startup_topics if self.count_publishers(t) == 0]
+            if not missing:
+                self._running = True
+                self._t_run_wall = time.monotonic()
+                self._reference_publishers.refresh()
+                self.get_logger().info("start-up condition met: publishing step 0")
+                self._publish_state()
+            elif time.monotonic() - self._t_start_wall > self._startup_timeout:
+                self.get_logger().error(f"no publisher on {missing} after "
+                                        f"{self._startup_timeout:g} s; giving up")
+                self._finish(code=1, reason="start-up timeout")
+            return
+        if self._mode == "lockstep" and time.monotonic() > self._deadline:
+            self.counters["deadline_misses"] += 1
+            self.get_logger().warning(
+                f"deadline miss at step {self._step} (t = {self._step * self.plant.dt:.3f} s): "
+                f"no command within {self._timeout:g} s; safe command applied",
+                throttle_duration_sec=1.0)
+            if self._stop_on_miss:
+                self._finish(code=1, reason="deadline miss (on_timeout = stop)")
+                return
+            if self._reference is None:
+                self._reference_publishers.refresh()
+            self._advance(None)
+
+    def _on_pace(self) -> None:
+        if not self._running or self._finished:
+            return
+        cmd = self._latest_command
+        if cmd is not None and (len(cmd) != 2 or not all(math.isfinite(v) for v in cmd)):
+            self._reject(f"step {self._step}: effort {list(cmd)} must be 2 finite values")
+            cmd = None
+        self._advance(None if cmd is None else (float(cmd[0]), float(cmd[1])))
+
+    # ----- diagnostics ----------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name="ulpes_sim: plant", hardware_id="pybullet")
+        misses = self.counters["deadline_misses"] + self.counters["rejected_commands"]
+        status.level = DiagnosticStatus.OK if misses == 0 else DiagnosticStatus.WARN
+        status.message = "lock-step" if self._mode == "lockstep" else "real-time"
+        values = dict(self.counters)
+        sat = self.plant.saturation_counts
+        values["saturation_shoulder"], values["saturation_elbow"] = int(sat[0]), int(sat[1])
+        values["sim_time"] = f"{self._step * self.plant.dt:.3f}"
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[status])
+        topics.ns_to_stamp(self._stamp_ns(), arr.header.stamp)
+        self._pub_diag.publish(arr)
+        # One line per simulated second: run_sim's progress bar reads it.
+        self.get_logger().info(f"sim_time={self._step * self.plant.dt:.3f} " + " ".join(
+            f"{k}={v}" for k, v in self.counters.items()))
+
+    def on_shutdown(self) -> None:
+        if not self._finished and self._running:
+            self.get_logger().info(f"interrupted at step {self._step} "
+                                   f"(t = {self._step * self.plant.dt:.3f} s)")
+        plant = getattr(self, "plant", None)
+        if plant is not None:
+            plant.close()
+
+
+def main(args=None) -> None:
+    main_for(PlantNode)
+
+
+if __name__ == "__main__":
+    main()

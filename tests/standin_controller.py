@@ -1,0 +1,88 @@
+"""A stand-in controller for plant tests: PD to a fixed pose, answering each state by its stamp.
+
+    python standin_controller.py OUT.json [--fault nan@10,stale@20,silent@30] [--kp 50 --kd 5]
+
+Writes every exoskeleton and patient joint state it received to OUT.json when it stops (SIGINT,
+or when no state arrives for 3 s after the first). ``nan@K`` answers step K with NaN torques,
+``stale@K`` sends an answer stamped one step back before the right one, ``silent@K`` does not
+answer step K (the plant must time out).
+"""
+import argparse
+import json
+import signal
+import time
+
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ulpes_common import topics
+from ulpes_msgs.msg import JointTorqueCommand
+
+
+class StandIn(Node):
+    def __init__(self, faults, kp, kd, target):
+        super().__init__("standin_controller")
+        qos = topics.graph_qos()
+        self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo, qos)
+        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient, qos)
+        self.faults, self.kp, self.kd, self.target = faults, kp, kd, target
+        self.exo, self.patient = [], []
+        self.last_rx = None
+
+    def on_patient(self, m):
+        self.patient.append([topics.stamp_to_ns(m.header.stamp), *m.position, *m.velocity,
+                             *m.effort])
+
+    def on_exo(self, m):
+        self.last_rx = time.monotonic()
+        ns = topics.stamp_to_ns(m.header.stamp)
+        k = len(self.exo)
+        self.exo.append([ns, *m.position, *m.velocity, *m.effort])
+        fault = self.faults.get(k)
+        if fault == "silent":
+            return
+        cmd = JointTorqueCommand()
+        if fault == "stale":
+            topics.ns_to_stamp(max(0, ns - 1_000_000), cmd.header.stamp)
+            cmd.effort = [1.0, 1.0]
+            self.pub.publish(cmd)
+        cmd.header.stamp = m.header.stamp
+        if fault == "nan":
+            cmd.effort = [float("nan"), 0.0]
+        else:
+            cmd.effort = [self.kp * (self.target[i] - m.position[i]) - self.kd * m.velocity[i]
+                          for i in range(2)]
+        self.pub.publish(cmd)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("out")
+    ap.add_argument("--fault", default="")
+    ap.add_argument("--kp", type=float, default=50.0)
+    ap.add_argument("--kd", type=float, default=5.0)
+    ap.add_argument("--target", type=float, nargs=2, default=[0.3, 1.2])
+    a = ap.parse_args()
+    faults = {int(f.split("@")[1]): f.split("@")[0] for f in a.fault.split(",") if f}
+    rclpy.init()
+    node = StandIn(faults, a.kp, a.kd, a.target)
+    stop = {"v": False}
+    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("v", True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("v", True))
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    while not stop["v"]:
+        ex.spin_once(timeout_sec=0.05)
+        if node.last_rx is not None and time.monotonic() - node.last_rx > 3.0:
+            break
+    with open(a.out, "w") as f:
+        json.dump({"exo": node.exo, "patient": node.patient}, f)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
