@@ -1,12 +1,429 @@
 #!/usr/bin/env python3
-"""Run the ULPES-Sim graph (plant, outer loop, inner loop, recorder) for one scenario."""
+"""Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save a summary.
+
+    python3 scripts/run_sim.py [--scenario case1|case2i|case2ii|case3|FILE.yaml] [--law uptac]
+                               [--duration 40] [--seed 0] [--out DIR] [--gui] [--no-record]
+
+Starts the recorder, outer-loop, inner-loop and plant nodes as separate processes on a private
+ROS_DOMAIN_ID with localhost-only discovery, shows progress (sim time, real-time factor), stops
+when the scenario's duration is reached and shuts every node down. Ctrl-C or a node that dies
+stops the whole graph (a dead node is reported with its last log lines; exit status 1). Writes
+into the run folder: ``params.yaml`` (the effective parameters), ``bag/`` (rosbag2-style MCAP),
+``logs/<node>.log``, ``summary.json`` and ``plots/*.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime
+import json
+import os
+import random
+import signal
+import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _bootstrap  # noqa: E402
 
+REPO = _bootstrap.REPO
+SCENARIOS = REPO / "scenarios"
+NODE_ORDER = ("recorder", "outer_loop", "inner_loop", "plant")  # start order
+LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
+
+
+def scenario_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml"):
+        if not p.is_file():
+            raise SystemExit(f"run_sim: scenario file {name} does not exist")
+        return p.resolve()
+    p = SCENARIOS / f"{name}.yaml"
+    if not p.is_file():
+        known = ", ".join(sorted(f.stem for f in SCENARIOS.glob("*.yaml")))
+        raise SystemExit(f"run_sim: unknown scenario '{name}' (known: {known}, or a .yaml path)")
+    return p
+
+
+def effective_parameters(scenario_file: Path, args, out: Path) -> dict:
+    """The scenario's ROS 2 parameter file with the command line's overrides applied."""
+    import yaml
+
+    doc = yaml.safe_load(scenario_file.read_text()) or {}
+    if not isinstance(doc, dict):
+        raise SystemExit(f"run_sim: {scenario_file} is not a ROS 2 parameter file (a mapping of "
+                         "node name -> ros__parameters)")
+
+    def section(node: str) -> dict:
+        return doc.setdefault(node, {}).setdefault("ros__parameters", {}) or {}
+
+    everyone = section("/**")
+    everyone["use_sim_time"] = True
+    plant = section("plant")
+    plant["use_sim_time"] = False  # the plant owns /clock
+    if args.duration is not None:
+        plant["duration"] = float(args.duration)
+    if args.seed is not None:
+        plant["seed"] = int(args.seed)
+    plant["gui"] = bool(args.gui)
+    # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
+    plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
+                                            "/ulpes/outer/assist_reference"]
+    inner = section("inner_loop")
+    if args.law:
+        inner["law"] = args.law
+    inner["startup.wait_for_publishers"] = ["/ulpes/outer/assist_reference"]
+    rec = section("recorder")
+    rec["output_dir"] = str(out / "bag")
+    rec["scenario_name"] = args.scenario_name
+    rec["scenario_file"] = str(out / "params.yaml")
+    rec["run_info"] = json.dumps({"scenario": args.scenario_name, "law": inner.get("law", "uptac"),
+                                  "seed": plant.get("seed", 0), "duration": plant.get("duration"),
+                                  "command": " ".join(sys.argv)})
+    for node in list(doc):  # empty sections confuse rcl's parser
+        if not doc[node].get("ros__parameters"):
+            doc[node]["ros__parameters"] = {}
+    return doc
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if run_sim dies, even by SIGKILL (no orphan processes)."""
+    import ctypes
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class NodeProcess:
+    """One node's process: its own process group, output to a log file and a tail buffer."""
+
+    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path):
+        self.name = name
+        self.tail: collections.deque[str] = collections.deque(maxlen=25)
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     text=True, bufsize=1, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+        self.lines_seen = threading.Event()
+        self.watchers: list = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
+            self.tail.append(line.rstrip())
+            for w in list(self.watchers):
+                w(line)
+        self._log.close()
+
+    def poll(self):
+        return self.proc.poll()
+
+    def signal(self, sig) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def wait(self, timeout: float) -> bool:
+        try:
+            self.proc.wait(timeout=max(0.0, timeout))
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def finish_reading(self) -> None:
+        self._reader.join(timeout=2.0)
+
+
+class Progress:
+    """One status line: a bar, simulated time, real-time factor."""
+
+    def __init__(self, duration: float | None, enabled: bool):
+        self.duration, self.enabled = duration, enabled
+        self.sim_time = 0.0
+        self.t_start: float | None = None
+        self._last_len = 0
+
+    def update(self, sim_time: float) -> None:
+        if self.t_start is None:
+            self.t_start = time.monotonic()
+        self.sim_time = sim_time
+        if not self.enabled:
+            return
+        wall = time.monotonic() - self.t_start
+        rtf = sim_time / wall if wall > 0 else 0.0
+        if self.duration:
+            frac = min(1.0, sim_time / self.duration)
+            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+            text = f"[{bar}] {sim_time:6.1f}/{self.duration:g} s sim  RTF {rtf:4.2f}  " \
+                   f"wall {wall:5.1f} s"
+        else:
+            text = f"{sim_time:8.1f} s sim  RTF {rtf:4.2f}  wall {wall:5.1f} s"
+        sys.stderr.write("\r" + text.ljust(self._last_len))
+        sys.stderr.flush()
+        self._last_len = len(text)
+
+    def close(self) -> None:
+        if self.enabled and self._last_len:
+            sys.stderr.write("\n")
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="case1",
+                    help="case1|case2i|case2ii|case3 or a ROS 2 parameter YAML with a section per "
+                         "node (default: case1)")
+    ap.add_argument("--law", choices=LAWS, default=None,
+                    help="inner-loop control law (default: the scenario's, else uptac)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated seconds (default: the scenario's, 40)")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the plant's random draws")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="run folder (default: runs/<scenario>-<law>-<time>/)")
+    ap.add_argument("--gui", action="store_true", help="open the pybullet window")
+    ap.add_argument("--no-record", action="store_true", help="run without the recorder")
+    ap.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
+    ap.add_argument("--domain", type=int, default=None,
+                    help="ROS_DOMAIN_ID (default: a random private one in 70-101)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--startup-timeout", type=float, default=60.0,
+                    help="wall seconds allowed for the nodes to come up")
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import yaml
+
+    scen_file = scenario_path(args.scenario)
+    args.scenario_name = scen_file.stem
+    scen_doc = yaml.safe_load(scen_file.read_text()) or {}
+    law = args.law or (scen_doc.get("inner_loop", {}) or {}).get("ros__parameters", {}).get(
+        "law", "uptac")
+    args.law = law
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = (args.out or REPO / "runs" / f"{args.scenario_name}-{law}-{stamp}").resolve()
+    if (out / "bag").exists():
+        raise SystemExit(f"run_sim: {out / 'bag'} already exists; choose another --out")
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    params = effective_parameters(scen_file, args, out)
+    params_file = out / "params.yaml"
+    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    duration = params["plant"]["ros__parameters"].get("duration", 40.0)
+
+    env = dict(os.environ)
+    domain = args.domain if args.domain is not None else random.randint(70, 101)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"  # log lines reach us (and the progress bar) at once
+    env["PYTHONUNBUFFERED"] = "1"
+
+    from start_node import node_command
+
+    print(f"run_sim: scenario {args.scenario_name} ({scen_file}), law {law}, {duration:g} s sim, "
+          f"ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    nodes: dict[str, NodeProcess] = {}
+    progress = Progress(duration or None, enabled=not args.quiet)
+    interrupted = {"value": False}
+
+    def on_signal(signum, frame):
+        interrupted["value"] = True
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    status, failure = 0, None
+    t_wall0 = time.monotonic()
+    plant_summary = {}
+    try:
+        order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
+        for name in order:
+            nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
+            if name == "recorder":
+                if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
+                                 or nodes["recorder"].poll() is not None,
+                                 args.startup_timeout, interrupted):
+                    failure = ("recorder", "did not create its bag in time")
+                    break
+                if nodes["recorder"].poll() is not None:
+                    failure = ("recorder", f"exited with status {nodes['recorder'].poll()}")
+                    break
+
+        def watch_plant(line: str) -> None:
+            if "sim_time=" in line:
+                try:
+                    progress.update(float(line.split("sim_time=")[1].split()[0]))
+                except ValueError:
+                    pass
+            if "run finished" in line:
+                plant_summary["line"] = line.strip()
+        if "plant" in nodes:
+            nodes["plant"].watchers.append(watch_plant)
+
+        while failure is None and not interrupted["value"]:
+            plant_code = nodes["plant"].poll() if "plant" in nodes else 0
+            dead = [n for n, p in nodes.items() if n != "plant" and p.poll() is not None]
+            if dead:
+                failure = (dead[0], f"exited with status {nodes[dead[0]].poll()} during the run")
+                break
+            if plant_code is not None:
+                if plant_code != 0:
+                    failure = ("plant", f"exited with status {plant_code}")
+                break
+            time.sleep(0.1)
+    finally:
+        progress.close()
+        if interrupted["value"]:
+            print("run_sim: interrupted; stopping the graph", file=sys.stderr, flush=True)
+        _stop_all(nodes)
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    wall = time.monotonic() - t_wall0
+
+    if failure:
+        name, why = failure
+        print(f"run_sim: node '{name}' {why}. Its last log lines ({nodes[name].log_path}):",
+              file=sys.stderr)
+        for line in nodes[name].tail:
+            print(f"    {line}", file=sys.stderr)
+        status = 1
+    if interrupted["value"]:
+        status = 130
+
+    bag = out / "bag"
+    summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
+               "status": "ok" if status == 0 else ("interrupted" if status == 130 else "failed"),
+               "wall_time": round(wall, 2)}
+    rtf = _parse_rtf(plant_summary.get("line", ""))
+    if rtf is not None:
+        summary["real_time_factor"] = rtf
+    if bag.exists():
+        try:
+            from ulpes_record.metrics import compute_metrics
+            summary["metrics"] = compute_metrics(bag)
+        except Exception as exc:  # a broken bag must not hide the run's own status
+            summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
+        if not args.no_plots and status == 0:
+            try:
+                from ulpes_record.plots import write_plots
+                summary["plots"] = [str(p) for p in write_plots(bag, out / "plots")]
+            except Exception as exc:
+                summary["plots_error"] = f"{type(exc).__name__}: {exc}"
+        summary["bag"] = str(bag)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    _print_summary(summary)
+    return status
+
+
+def _json_default(o):
+    try:
+        import numpy as np
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:
+        pass
+    return str(o)
+
+
+def _parse_rtf(line: str):
+    if "real-time factor" not in line:
+        return None
+    try:
+        return float(line.split("real-time factor")[1].split(")")[0])
+    except (IndexError, ValueError):
+        return None
+
+
+def _wait_for(cond, timeout: float, interrupted) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not interrupted["value"]:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+def _stop_all(nodes: dict) -> None:
+    """Stop in reverse start order: plant first, recorder last (it must see everything)."""
+    if "plant" in nodes:
+        p = nodes["plant"]
+        p.signal(signal.SIGINT)
+        p.wait(5.0)
+    time.sleep(0.3)  # the controllers answer the plant's final state
+    for name in ("inner_loop", "outer_loop"):
+        if name in nodes:
+            nodes[name].signal(signal.SIGINT)
+    for name in ("inner_loop", "outer_loop"):
+        if name in nodes:
+            nodes[name].wait(5.0)
+    if "recorder" in nodes:
+        nodes["recorder"].signal(signal.SIGINT)
+        nodes["recorder"].wait(15.0)
+    for node in nodes.values():  # no orphans, ever
+        if node.poll() is None:
+            node.signal(signal.SIGKILL)
+            node.wait(2.0)
+        node.finish_reading()
+
+
+def _fmt_pair(v) -> str:
+    if isinstance(v, (list, tuple)) and len(v) == 2:
+        return f"[{_g(v[0])}, {_g(v[1])}]"
+    return _g(v)
+
+
+def _g(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+def _print_summary(summary: dict) -> None:
+    m = summary.get("metrics", {})
+    lines = [f"run_sim: {summary['status']} — scenario {summary['scenario']}, law {summary['law']}"]
+    if m:
+        for key, label in (("duration", "duration [s sim]"),
+                           ("real_time_factor", "real-time factor"),
+                           ("mean_abs_tracking_error", "mean |e| per joint [rad]"),
+                           ("mean_abs_tracking_error_after_settling", "mean |e| after T_d [rad]"),
+                           ("mean_abs_assist_torque_error", "mean |τ_da − τ_a| [N·m]"),
+                           ("mean_abs_endpoint_error", "endpoint error x, y [m]"),
+                           ("max_abs_motor_torque", "max |τ_m| [N·m]"),
+                           ("funnel_violations_after_settling", "funnel violations after T_d"),
+                           ("cycle_durations", "cycle durations [s]"),
+                           ("deadline_misses", "deadline misses"),
+                           ("rejected_commands", "rejected commands")):
+            val = summary.get(key, m.get(key))
+            if val is None:
+                continue
+            if isinstance(val, list) and len(val) > 2:
+                val = ", ".join(_g(v) for v in val)
+            else:
+                val = _fmt_pair(val)
+            lines.append(f"  {label:30s} {val}")
+    elif "metrics_error" in summary:
+        lines.append(f"  metrics unavailable: {summary['metrics_error']}")
+    lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
+    if "bag" in summary:
+        lines.append(f"  {'recording':30s} {summary['bag']}")
+    if summary.get("plots"):
+        lines.append(f"  {'plots':30s} {Path(summary['plots'][0]).parent}")
+    lines.append(f"  {'summary':30s} {Path(summary['run_folder']) / 'summary.json'}")
+    print("\n".join(lines), flush=True)
+
+
 if __name__ == "__main__":
     _bootstrap.ensure()
-    print("run_sim: the graph is not wired yet (issues 3-5); the environment is ready.")
-    sys.exit(1)
+    sys.exit(main())

@@ -25,6 +25,7 @@ def ros_env():
     env["ROS_DOMAIN_ID"] = str(next(_domains))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
     return env
 
 

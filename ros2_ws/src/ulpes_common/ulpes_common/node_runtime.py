@@ -21,7 +21,7 @@ def request_shutdown(node, code: int = 0) -> None:
     node.context.try_shutdown()
 
 
-def make_executor(kind: str = "single"):
+def make_executor(kind: str = "events"):
     """The executor the graph uses. ``events`` is rclpy's EventsExecutor (3-4x less latency per
     message than the SingleThreadedExecutor here: ../shared/ENVIRONMENT.md); ``single`` is the
     classic one."""
@@ -41,11 +41,14 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
     node = None
     try:
         node = factory()
-        kind = executor_kind or getattr(node, "executor_kind", "single")
+        kind = executor_kind or getattr(node, "executor_kind", "events")
         executor = make_executor(kind)
         executor.add_node(node)
         try:
-            executor.spin()
+            # spin_once in a loop, not spin(): EventsExecutor.spin() stalled here (lock-step
+            # plant after two steps) while spin_once() does not.
+            while node.context.ok():
+                executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:

@@ -48,6 +48,12 @@ class ParamSpec:
     def is_array(self) -> bool:
         return isinstance(self.default, (list, tuple))
 
+    @property
+    def is_string_array(self) -> bool:
+        """A list of strings: a string default, or an empty default with no fixed length."""
+        return self.is_array and ((bool(self.default) and isinstance(self.default[0], str))
+                                  or (not self.default and self.length is None))
+
     def allowed(self) -> str:
         """Human-readable allowed range, e.g. ``(0, inf) N*m`` or ``one of: uptac, ipd``."""
         if self.choices is not None:
@@ -56,7 +62,7 @@ class ParamSpec:
             return "true or false"
         if isinstance(self.default, str):
             return "a string"
-        if self.is_array and self.default and isinstance(self.default[0], str):
+        if self.is_string_array:
             return "a list of strings"
         rng = (("(" if self.low_open or self.low == -math.inf else "[") + _fmt(self.low) + ", "
                + _fmt(self.high) + (")" if self.high_open or self.high == math.inf else "]"))
@@ -97,7 +103,7 @@ class ParamSpec:
                     raise bad from None
             if self.length is not None and len(value) != self.length:
                 raise bad
-            if self.default and isinstance(self.default[0], str):
+            if self.is_string_array:
                 if not all(isinstance(v, str) for v in value):
                     raise bad
                 return tuple(value)

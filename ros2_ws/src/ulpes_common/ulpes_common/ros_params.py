@@ -28,7 +28,7 @@ def _declared_type(spec: ParamSpec) -> Parameter.Type:
         return Parameter.Type.DOUBLE
     if isinstance(d, str):
         return Parameter.Type.STRING
-    if (d and isinstance(d[0], str)) or (not d and spec.length is None):
+    if spec.is_string_array:
         return Parameter.Type.STRING_ARRAY
     if d and all(isinstance(v, bool) for v in d):
         return Parameter.Type.BOOL_ARRAY
@@ -61,14 +61,16 @@ def declare_parameters(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
     """Declare, read and validate; returns {name: checked value}. Bad value -> SystemExit(2)."""
     values: dict[str, Any] = {}
     for spec in specs:
+        default = _ros_default(spec)
         descriptor = ParameterDescriptor(
             name=spec.name, description=f"{spec.description} [{spec.unit or '-'}]",
             additional_constraints=f"allowed: {spec.allowed()}", read_only=True,
-            dynamic_typing=True)
+            # YAML's `1` for a float parameter must not be a type error; an empty list has no
+            # type of its own, so it is declared with its type instead.
+            dynamic_typing=default != [])
+        if default == []:
+            default = _declared_type(spec)
         try:
-            default = _ros_default(spec)
-            if default == []:  # rclpy cannot infer a type from an empty list
-                default = _declared_type(spec)
             raw = node.declare_parameter(spec.name, default, descriptor).value
             if raw is None and isinstance(spec.default, (list, tuple)):
                 raw = []

@@ -51,7 +51,7 @@ NODE_PARAMS = (
     ParamSpec("gui", False, "open the pybullet GUI window"),
     ParamSpec("diagnostics_period", 1.0, "sim time between /diagnostics summaries", "s",
               low=0.0, low_open=True),
-    ParamSpec("executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events (the experimental EventsExecutor)", choices=("single", "events")),
+    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
 )
 
 _WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling

@@ -1,0 +1,196 @@
+"""The inner torque loop as a plain controller object: one ``update`` per control step, no ROS.
+
+Like a ros2_controllers controller, the update step is separate from the ROS wiring: the node
+(written elsewhere) declares ``INNER_LOOP_PARAMS`` as ROS parameters, builds an
+:class:`InnerLoopController` from their values and calls ``update`` for every joint-state sample.
+
+Sequence of one step at time t (sim time, from 0; funnels and shifting start at t = 0):
+
+1. auxiliary system (3.13) integrated over the interval that just ended [t_prev, t], with the
+   previous step's tau_m - tau_v (for laws that feed q back, on substeps with tau_v(q)
+   re-evaluated along the ULM-predicted error rate; see ``tde.AuxiliarySystem``). Doing it here,
+   once the interval's length is known, equals the end-of-step update of the previous step for a
+   fixed rate;
+2. admittance (3.5)-(3.6) -> theta_r, theta_r', theta_r'';
+3. TDE (3.8) -> F_hat from the measured velocity and the torque the plant applied;
+4. funnels (3.11)-(3.12) and shifting function (3.14) at t;
+5. the law -> tau_c (unsaturated);
+6. saturation (2.4) -> tau_m, the torque to send.
+
+A sample with the same time as the previous one returns the previous output (duplicate message);
+a time earlier than the previous one (simulation restarted) resets the controller first.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+from ulpes_common.paramspec import ParamSpec, validate
+
+from ulpes_control.admittance import ADMITTANCE_PARAMS, AdmittanceFilter
+from ulpes_control.funnels import FUNNEL_PARAMS, SHIFTING_PARAMS
+from ulpes_control.laws import (LawContext, LawInputs, all_law_params, available_laws, law_class)
+from ulpes_control.tde import (ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC,
+                               AuxiliarySystem, TimeDelayEstimator, saturate)
+
+JOINTS = 2
+
+
+def law_spec() -> ParamSpec:
+    return ParamSpec("law", "uptac", "inner-loop control law (registered name): uptac (3.45), "
+                     "tde_smc (4.1), blf_smc (4.2), ipd (4.3), or a user's law", "",
+                     choices=available_laws())
+
+
+def inner_loop_params() -> tuple[ParamSpec, ...]:
+    """The inner-loop node's parameter table for the laws registered *now* (user laws included
+    once their module is imported)."""
+    return ((law_spec(), ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC) + ADMITTANCE_PARAMS
+            + FUNNEL_PARAMS + SHIFTING_PARAMS + AUXILIARY_PARAMS + all_law_params())
+
+
+# The table with the built-in laws (uptac, tde_smc, blf_smc, ipd).
+INNER_LOOP_PARAMS: tuple[ParamSpec, ...] = inner_loop_params()
+
+
+@dataclass(slots=True)
+class InnerLoopOutput:
+    """One step's result. Field names match ulpes_msgs/InnerLoopState (plus violation_count);
+    per-joint fields are tuples of floats [shoulder, elbow]. ``torque_saturated`` is the torque to
+    send to the plant."""
+
+    law: str
+    reference_position: tuple
+    reference_velocity: tuple
+    reference_acceleration: tuple
+    tracking_error: tuple
+    funnel_lower: tuple
+    funnel_upper: tuple
+    shifting: float
+    auxiliary: tuple
+    lumped_estimate: tuple
+    adaptive_estimate: tuple
+    torque_unsaturated: tuple
+    torque_saturated: tuple
+    funnel_violation: tuple
+    violation_count: tuple  # steps with funnel_violation since the last reset, per joint
+
+
+def _pair(values: Sequence[float]) -> tuple[float, float]:
+    """Two plain floats from a list, tuple, numpy array or array.array (numpy scalars are slow)."""
+    return float(values[0]), float(values[1])
+
+
+def _finite(values: tuple) -> tuple:
+    return tuple(v if math.isfinite(v) else 0.0 for v in values)
+
+
+class InnerLoopController:
+    """Admittance + TDE + control law + saturation + auxiliary system (see the module docstring).
+
+    ``params``: any subset of INNER_LOOP_PARAMS (others take defaults); bad values raise
+    ParameterError naming the parameter."""
+
+    def __init__(self, params: Mapping[str, Any] | None = None):
+        values = validate(inner_loop_params(), params)
+        self.params = values
+        self.law_name = values["law"]
+        self.context = LawContext.from_params(values)
+        cls = law_class(self.law_name)
+        self.law = cls({k: values[k] for k in (s.name for s in cls.PARAMS)}, self.context)
+        self.admittance = AdmittanceFilter(values["strap_stiffness"], values["strap_damping"])
+        self.tde = TimeDelayEstimator(values["alpha"], values["tde_delay"], JOINTS)
+        self.auxiliary = AuxiliarySystem(values["auxiliary.phi"], values["torque_limit"],
+                                         values["auxiliary.substeps"])
+        self._torque_limit = tuple(values["torque_limit"])
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state: filter at rest, no TDE history, q = 0, zeta_hat = 0."""
+        self.admittance.reset()
+        self.tde.reset()
+        self.auxiliary.reset()
+        self.law.reset()
+        self._last_time = None
+        self._last = None
+        self._last_measured = ((0.0, 0.0),) * 6
+        self.violation_count = (0,) * JOINTS
+        self.repaired_samples = 0  # input values that were NaN/inf (replaced, see _repair)
+
+    def _repair(self, measured: tuple) -> tuple:
+        """Replace non-finite input values by the previous sample's (0 before the first), so a
+        bad message cannot poison the filter, TDE or law states with NaN."""
+        repaired = []
+        for new, old in zip(measured, self._last_measured):
+            pair = []
+            for v, v_old in zip(new, old):
+                if not math.isfinite(v):
+                    v = v_old
+                    self.repaired_samples += 1
+                pair.append(v)
+            repaired.append(tuple(pair))
+        return tuple(repaired)
+
+    def update(self, time: float, exo_position: Sequence[float], exo_velocity: Sequence[float],
+               exo_applied_torque: Sequence[float], patient_position: Sequence[float],
+               patient_velocity: Sequence[float],
+               assist_torque_desired: Sequence[float]) -> InnerLoopOutput:
+        """One control step at sim time ``time`` (s). ``exo_applied_torque`` is tau_m as the plant
+        applied it over the last step (for the TDE); ``assist_torque_desired`` is tau_da (3.4)."""
+        time = float(time)
+        if self._last_time is not None:
+            if time == self._last_time:
+                return self._last
+            if time < self._last_time:
+                self.reset()
+        measured = (_pair(exo_position), _pair(exo_velocity), _pair(patient_position),
+                    _pair(patient_velocity), _pair(exo_applied_torque),
+                    _pair(assist_torque_desired))
+        if not math.isfinite(sum(sum(m) for m in measured)):
+            measured = self._repair(measured)
+        self._last_measured = measured
+        theta_e, omega_e, theta_p, omega_p, tau_applied, tau_da = measured
+
+        if self._last_time is None:
+            dt = 0.0
+        else:
+            dt = time - self._last_time
+            last = self._last
+            self.auxiliary.advance(
+                dt, last.torque_unsaturated, last.torque_saturated,
+                self.law.torque_given_auxiliary if self.law.USES_AUXILIARY else None,
+                self._predicted_error_acceleration)
+        ref_pos, ref_vel, ref_acc = self.admittance.update(theta_p, omega_p, tau_da, dt)
+        lumped = self.tde.update(time, omega_e, tau_applied)
+        ctx = self.context
+        lower, lower_rate = ctx.funnel_lower.value_and_rate(time)
+        upper, upper_rate = ctx.funnel_upper.value_and_rate(time)
+        g, g_rate = ctx.shifting.value_and_rate(time)
+        q = self.auxiliary.state
+        law_out = self.law.update(LawInputs(
+            time, dt, theta_e, omega_e, ref_pos, ref_vel, ref_acc, lumped, q,
+            lower, upper, lower_rate, upper_rate, g, g_rate))
+        tau_c = law_out.torque
+        limits = self._torque_limit
+        tau_m = (saturate(tau_c[0], limits[0]), saturate(tau_c[1], limits[1]))
+        violation = law_out.funnel_violation
+        self.violation_count = (self.violation_count[0] + bool(violation[0]),
+                                self.violation_count[1] + bool(violation[1]))
+        error = (theta_e[0] - ref_pos[0], theta_e[1] - ref_pos[1])
+        zeta = law_out.adaptive_estimate
+        if not math.isfinite(sum(ref_pos) + sum(ref_vel) + sum(ref_acc) + sum(error)
+                             + sum(lumped) + sum(zeta)):
+            # only on float overflow of absurd inputs; the torques are finite (law output)
+            ref_pos, ref_vel, ref_acc = _finite(ref_pos), _finite(ref_vel), _finite(ref_acc)
+            error, lumped, zeta = _finite(error), _finite(lumped), _finite(zeta)
+        out = InnerLoopOutput(self.law_name, ref_pos, ref_vel, ref_acc, error, lower, upper, g,
+                              q, lumped, zeta, tau_c, tau_m, tuple(violation),
+                              self.violation_count)
+        # ULM prediction of e'' over the next interval, for the auxiliary substeps
+        alpha = ctx.alpha
+        self._predicted_error_acceleration = (lumped[0] + alpha * tau_m[0] - ref_acc[0],
+                                              lumped[1] + alpha * tau_m[1] - ref_acc[1])
+        self._last_time = time
+        self._last = out
+        return out

@@ -1,0 +1,111 @@
+"""The inner-loop node: a thin ROS 2 adapter around ``InnerLoopController``.
+
+Step k is answered once the exoskeleton and patient joint states stamped t_k are in and — while a
+publisher of it exists — the ``AssistReference`` stamped t_k (computed by the outer loop from the
+same patient state). Then it publishes the ``JointTorqueCommand`` stamped t_k and the
+``InnerLoopState`` of that step. Answering only complete steps keeps lock-step runs deterministic.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ulpes_common import topics
+from ulpes_common.lockstep import CachedCount, StampInbox
+from ulpes_common.node_runtime import main_for
+from ulpes_common.paramspec import ParamSpec
+from ulpes_common.ros_params import declare_parameters, fail
+from ulpes_control.inner_loop import INNER_LOOP_PARAMS, InnerLoopController
+from ulpes_msgs.msg import AssistReference, InnerLoopState, JointTorqueCommand
+
+NODE_PARAMS = (
+    ParamSpec("startup.wait_for_publishers", (),
+              "topics that must have a publisher before the first step is answered (run_sim "
+              "names the assist reference, so step 0 never runs without it)"),
+    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+)
+
+_ZERO = (0.0, 0.0)
+
+
+class InnerLoopNode(Node):
+    def __init__(self):
+        super().__init__("inner_loop")
+        p = declare_parameters(self, NODE_PARAMS + INNER_LOOP_PARAMS)
+        self.executor_kind = p["executor"]
+        try:
+            self.controller = InnerLoopController({s.name: p[s.name] for s in INNER_LOOP_PARAMS})
+        except ValueError as exc:
+            fail(self, exc)
+        self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
+        self._started = not self._startup_topics
+        qos = topics.graph_qos()
+        self._pub_command = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self._pub_state = self.create_publisher(InnerLoopState, topics.INNER_STATE, qos)
+        self._inbox = StampInbox(("exo", "patient", "reference"))
+        self.create_subscription(JointState, topics.EXO_JOINT_STATES,
+                                 lambda m: self._on_input("exo", m), qos)
+        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
+                                 lambda m: self._on_input("patient", m), qos)
+        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE,
+                                 lambda m: self._on_input("reference", m), qos)
+        self._reference_publishers = CachedCount(
+            lambda: self.count_publishers(topics.ASSIST_REFERENCE))
+        self._last_answered = -1
+        self.get_logger().info(f"inner loop ready: law = {p['law']}")
+
+    def _on_input(self, name: str, msg) -> None:
+        stamp = topics.stamp_to_ns(msg.header.stamp)
+        if stamp <= self._last_answered:
+            return
+        self._inbox.put(name, stamp, msg)
+        self._try_answer(stamp)
+
+    def _try_answer(self, stamp: int) -> None:
+        inbox = self._inbox
+        exo, patient = inbox.get("exo", stamp), inbox.get("patient", stamp)
+        if exo is None or patient is None:
+            return
+        if not self._started:
+            missing = [t for t in self._startup_topics if self.count_publishers(t) == 0]
+            if missing:
+                return  # inputs stay queued; the plant's lock-step waits for us
+            self._started = True
+            self._reference_publishers.refresh()
+        ref = inbox.get("reference", stamp)
+        if ref is None and self._reference_publishers() > 0:
+            return
+        out = self.controller.update(
+            stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
+            patient.velocity, ref.assist_torque if ref is not None else _ZERO)
+        cmd = JointTorqueCommand()
+        cmd.header.stamp = exo.header.stamp
+        cmd.effort = out.torque_saturated
+        self._pub_command.publish(cmd)
+        state = InnerLoopState()
+        state.header.stamp = exo.header.stamp
+        state.law = out.law
+        state.reference_position = out.reference_position
+        state.reference_velocity = out.reference_velocity
+        state.reference_acceleration = out.reference_acceleration
+        state.tracking_error = out.tracking_error
+        state.funnel_lower = out.funnel_lower
+        state.funnel_upper = out.funnel_upper
+        state.shifting = float(out.shifting)
+        state.auxiliary = out.auxiliary
+        state.lumped_estimate = out.lumped_estimate
+        state.adaptive_estimate = out.adaptive_estimate
+        state.torque_unsaturated = out.torque_unsaturated
+        state.torque_saturated = out.torque_saturated
+        state.funnel_violation = [bool(v) for v in out.funnel_violation]
+        self._pub_state.publish(state)
+        self._last_answered = stamp
+        inbox.discard_through(stamp)
+
+
+def main(args=None) -> None:
+    main_for(InnerLoopNode)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,218 @@
+"""The control-law interface and registry of the inner loop (pure math, no ROS).
+
+A law is one class: subclass :class:`ControlLaw`, list its parameters in ``PARAMS`` (ParamSpecs
+named ``<law name>.<parameter>``), implement ``reset()`` and ``update(inputs) -> LawOutput``, and
+register it by name::
+
+    @register_law("my_pd")
+    class MyPd(ControlLaw):
+        PARAMS = (ParamSpec("my_pd.kp", 100.0, "stiffness", "1/s^2", 0, math.inf),)
+
+        def update(self, inputs):
+            tau = tuple(-(inputs.lumped_estimate[j] - inputs.reference_acceleration[j]
+                          + self.params["my_pd.kp"] * (inputs.exo_position[j]
+                                                       - inputs.reference_position[j]))
+                        / self.context.alpha for j in range(2))
+            return self.output(inputs, tau)
+
+Once the module defining it is imported, ``law: my_pd`` is a valid inner-loop parameter and its
+``PARAMS`` are part of the inner-loop parameter table.
+
+Per-joint values are tuples of floats, [shoulder, elbow]; laws return the *unsaturated* torque
+tau_c; the inner loop saturates it (2.4) and runs the auxiliary system (3.13).
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping
+
+from ulpes_common.paramspec import ParameterError, ParamSpec, validate
+
+from ulpes_control.funnels import (FUNNEL_PARAMS, SHIFTING_PARAMS, PerformanceFunnel,
+                                   ShiftingFunction, check_funnel_params, funnels_from_params,
+                                   shifting_from_params)
+from ulpes_control.tde import ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC
+
+Pair = tuple  # per-joint tuple of floats
+
+# Parameters every law may read (through LawContext); owned by the inner-loop table.
+CONTEXT_PARAMS: tuple[ParamSpec, ...] = (
+    (ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC) + FUNNEL_PARAMS + SHIFTING_PARAMS
+    + AUXILIARY_PARAMS[:1])
+
+
+@dataclass(frozen=True)
+class LawContext:
+    """Settings shared by all laws: ULM input gain alpha (3.7), nominal control period (= the
+    TDE delay Delta, used before the first measured step), torque limits (2.4), funnels
+    (3.11)-(3.12) with the barrier clip, shifting function (3.14), auxiliary phi (3.13)."""
+
+    alpha: float
+    control_period: float
+    torque_limit: tuple[float, ...]
+    funnel_lower: PerformanceFunnel
+    funnel_upper: PerformanceFunnel
+    barrier_clip: float
+    shifting: ShiftingFunction
+    phi: tuple[float, ...]
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any]) -> "LawContext":
+        """From validated CONTEXT_PARAMS values (runs the funnel cross-checks)."""
+        check_funnel_params(values)
+        lower, upper = funnels_from_params(values)
+        return cls(alpha=values["alpha"], control_period=values["tde_delay"],
+                   torque_limit=tuple(values["torque_limit"]),
+                   funnel_lower=lower, funnel_upper=upper,
+                   barrier_clip=values["funnel.barrier_clip"],
+                   shifting=shifting_from_params(values), phi=tuple(values["auxiliary.phi"]))
+
+
+@dataclass(slots=True)
+class LawInputs:
+    """What a law sees at one step (tuples per joint, SI units, rad).
+
+    time t (s, from 0), dt (s since the previous step), theta_e, theta_e', theta_r, theta_r',
+    theta_r'' (3.5)-(3.6), F_hat (3.8), auxiliary state q (3.13), the funnels mu_el, mu_eu and
+    their rates (3.11)-(3.12), the shifting function g_s and g_s' (3.14)."""
+
+    time: float
+    dt: float
+    exo_position: Pair
+    exo_velocity: Pair
+    reference_position: Pair
+    reference_velocity: Pair
+    reference_acceleration: Pair
+    lumped_estimate: Pair
+    auxiliary: Pair
+    funnel_lower: Pair
+    funnel_upper: Pair
+    funnel_lower_rate: Pair
+    funnel_upper_rate: Pair
+    shifting: float
+    shifting_rate: float
+
+
+@dataclass(slots=True)
+class LawOutput:
+    """A law's answer: tau_c (unsaturated, N·m) and its internal signals for logging.
+
+    funnel_lower/upper, shifting and auxiliary echo the inputs the law used; adaptive_estimate is
+    zeta_hat of (3.47) (zeros for laws without adaptation); funnel_violation is True where the
+    barrier argument was clipped (laws without a barrier: |e| outside the funnel)."""
+
+    torque: Pair
+    funnel_lower: Pair
+    funnel_upper: Pair
+    shifting: float
+    auxiliary: Pair
+    adaptive_estimate: Pair
+    funnel_violation: tuple[bool, ...]
+
+
+_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+_REGISTRY: dict[str, type["ControlLaw"]] = {}
+
+
+class ControlLaw:
+    """Base class of inner-loop control laws (see the module docstring for how to add one).
+
+    ``USES_AUXILIARY``: True if tau_c depends on the auxiliary state q; the law then implements
+    ``torque_given_auxiliary(joint, q)`` so the auxiliary system can be integrated on substeps
+    with tau_v(q) re-evaluated (ERRATA (3.13))."""
+
+    NAME: ClassVar[str] = ""
+    PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
+    USES_AUXILIARY: ClassVar[bool] = False
+
+    def __init__(self, params: Mapping[str, Any], common: LawContext):
+        self.params = dict(params)
+        self.context = common
+        self.joints = len(common.torque_limit)
+
+    def reset(self) -> None:
+        """Clear internal state (adaptive estimates, memories); called at start and on reset."""
+
+    def update(self, inputs: LawInputs) -> LawOutput:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def torque_given_auxiliary(self, joint: int, auxiliary: float) -> float:
+        """tau_v of ``joint`` for the last update's inputs but auxiliary state ``auxiliary``."""
+        raise NotImplementedError(f"{type(self).__name__} does not use the auxiliary state")
+
+    # helpers for subclasses
+    def output(self, inputs: LawInputs, torque, adaptive=None, violation=None) -> LawOutput:
+        """LawOutput echoing the inputs; torques that are not finite become 0 (never NaN/inf)."""
+        if not math.isfinite(sum(torque)):  # one check for the common all-finite case
+            torque = [t if math.isfinite(t) else 0.0 for t in torque]
+        torque = tuple(torque)
+        if violation is None:
+            violation = self.outside_funnel(inputs)
+        return LawOutput(torque, inputs.funnel_lower, inputs.funnel_upper, inputs.shifting,
+                         inputs.auxiliary, adaptive or (0.0,) * self.joints, tuple(violation))
+
+    @staticmethod
+    def outside_funnel(inputs: LawInputs) -> tuple[bool, ...]:
+        """-mu_el < e < mu_eu violated, per joint (for laws without a barrier function)."""
+        return tuple([not (-lo < p - r < up) for p, r, lo, up in zip(
+            inputs.exo_position, inputs.reference_position, inputs.funnel_lower,
+            inputs.funnel_upper)])
+
+
+def register_law(name: str):
+    """Class decorator: register a ControlLaw subclass under ``name`` (lowercase identifier).
+
+    Its PARAMS must all be named ``<name>.<something>``. Registering a second class under a
+    taken name raises ValueError (re-registering the same class, e.g. on reload, is allowed)."""
+    if not _NAME.match(name):
+        raise ValueError(f"law name {name!r} must be a lowercase identifier")
+
+    def decorate(cls):
+        if not (isinstance(cls, type) and issubclass(cls, ControlLaw)):
+            raise TypeError(f"@register_law({name!r}) needs a ControlLaw subclass, got {cls!r}")
+        for spec in cls.PARAMS:
+            if not spec.name.startswith(name + "."):
+                raise ValueError(f"law {name!r}: parameter {spec.name!r} must be named "
+                                 f"'{name}.<parameter>'")
+        known = _REGISTRY.get(name)
+        if known is not None and known.__qualname__ != cls.__qualname__:
+            raise ValueError(f"a control law named {name!r} is already registered ({known})")
+        cls.NAME = name
+        _REGISTRY[name] = cls
+        return cls
+    return decorate
+
+
+def available_laws() -> tuple[str, ...]:
+    """Names of the registered laws, sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
+def law_class(name: str) -> type[ControlLaw]:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ParameterError("law", name, "one of: " + ", ".join(available_laws())) from None
+
+
+def all_law_params() -> tuple[ParamSpec, ...]:
+    """Every registered law's PARAMS, in registry order of names."""
+    return tuple(spec for name in available_laws() for spec in _REGISTRY[name].PARAMS)
+
+
+def make_law(name: str, params: Mapping[str, Any] | None = None,
+             context: LawContext | None = None) -> ControlLaw:
+    """Build the law ``name``. ``params`` may hold any inner-loop parameters: the law's own
+    (``name.*``, unknown ones raise ParameterError) and the shared CONTEXT_PARAMS (used when no
+    ``context`` is given); others are ignored. Missing values take their defaults."""
+    cls = law_class(name)
+    params = dict(params or {})
+    own = {k: v for k, v in params.items() if k.startswith(name + ".")}
+    own_values = validate(cls.PARAMS, own)
+    if context is None:
+        names = {s.name for s in CONTEXT_PARAMS}
+        context = LawContext.from_params(
+            validate(CONTEXT_PARAMS, {k: v for k, v in params.items() if k in names}))
+    return cls(own_values, context)

@@ -1,0 +1,106 @@
+"""The outer-loop node: a thin ROS 2 adapter around ``OuterLoopController``.
+
+Step k is answered once the patient joint state stamped t_k is in and, when the node answered
+step k−1 itself, the plant's ``Interaction`` of step k−1 (its strap and muscle torques feed the
+cycle's τ̄_a, Eq. 3.2). It publishes the ``AssistReference`` stamped t_k and, when a cycle ends at
+this step, a ``CycleReport``.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ulpes_common import topics
+from ulpes_common.lockstep import CachedCount, StampInbox
+from ulpes_common.node_runtime import main_for
+from ulpes_common.paramspec import ParamSpec
+from ulpes_common.ros_params import declare_parameters, fail
+from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
+from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
+
+NODE_PARAMS = (
+    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+)
+
+
+class OuterLoopNode(Node):
+    def __init__(self):
+        super().__init__("outer_loop")
+        p = declare_parameters(self, NODE_PARAMS + OUTER_LOOP_PARAMS)
+        self.executor_kind = p["executor"]
+        try:
+            self.controller = OuterLoopController({s.name: p[s.name] for s in OUTER_LOOP_PARAMS})
+        except ValueError as exc:
+            fail(self, exc)
+        qos = topics.graph_qos()
+        self._pub_reference = self.create_publisher(AssistReference, topics.ASSIST_REFERENCE, qos)
+        self._pub_cycle = self.create_publisher(CycleReport, topics.CYCLE_REPORT, qos)
+        self._inbox = StampInbox(("patient", "interaction"))
+        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
+                                 lambda m: self._on_input("patient", m), qos)
+        self.create_subscription(Interaction, topics.INTERACTION,
+                                 lambda m: self._on_input("interaction", m), qos)
+        self._interaction_publishers = CachedCount(
+            lambda: self.count_publishers(topics.INTERACTION))
+        self._last_answered = None  # stamp (ns) of the last step answered
+        self.get_logger().info(f"outer loop ready: path = {p['trajectory.name']}")
+
+    def _on_input(self, name: str, msg) -> None:
+        stamp = topics.stamp_to_ns(msg.header.stamp)
+        self._inbox.put(name, stamp, msg)
+        for pending in self._inbox.pending("patient"):
+            if not self._try_answer(pending):
+                break
+
+    def _try_answer(self, stamp: int) -> bool:
+        if self._last_answered is not None and stamp <= self._last_answered:
+            return True
+        patient = self._inbox.get("patient", stamp)
+        if patient is None:
+            return False
+        if self._last_answered is not None:
+            previous = self._inbox.get("interaction", self._last_answered)
+            if previous is None:
+                if self._interaction_publishers() > 0:
+                    return False
+            else:
+                self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
+        out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
+        ref = AssistReference()
+        ref.header.stamp = patient.header.stamp
+        ref.cycle = out.cycle
+        ref.cycle_duration = out.cycle_duration
+        ref.cycle_time = out.cycle_time
+        ref.endpoint_desired.x = float(out.endpoint_desired[0])
+        ref.endpoint_desired.y = float(out.endpoint_desired[1])
+        ref.position = out.position
+        ref.velocity = out.velocity
+        ref.acceleration = out.acceleration
+        ref.assist_torque = out.assist_torque
+        self._pub_reference.publish(ref)
+        report = out.cycle_report
+        if report is not None:
+            msg = CycleReport()
+            msg.header.stamp = patient.header.stamp
+            msg.cycle = report.cycle
+            msg.start_time = float(report.start_time)
+            msg.duration = float(report.duration)
+            msg.mean_assist = float(report.mean_assist)
+            msg.mean_assist_definition = report.mean_assist_definition
+            msg.next_duration = float(report.next_duration)
+            self._pub_cycle.publish(msg)
+            self.get_logger().info(
+                f"cycle {report.cycle} ended at {stamp * 1e-9:.3f} s: k_d = {report.duration:.3f}"
+                f" s, mean assist = {report.mean_assist:.2f} ({report.mean_assist_definition}),"
+                f" next k_d = {report.next_duration:.3f} s")
+        self._inbox.discard_through(stamp - 1)  # keep this step's interaction for step k+1
+        self._last_answered = stamp
+        return True
+
+
+def main(args=None) -> None:
+    main_for(OuterLoopNode)
+
+
+if __name__ == "__main__":
+    main()
