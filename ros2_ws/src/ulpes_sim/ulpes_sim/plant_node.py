@@ -31,7 +31,9 @@ from ulpes_common.node_runtime import main_for, request_shutdown
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
-from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant
+from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant, PlantDiverged
+
+EXIT_DIVERGED = 3
 
 #: Parameters of the node's plumbing (the physics parameters are PLANT_PARAMS).
 NODE_PARAMS = (
@@ -143,11 +145,19 @@ class PlantNode(Node):
         desired_pos = tuple(ref.position) if ref is not None else None
         desired_vel = tuple(ref.velocity) if ref is not None else None
         try:
-            rec = self.plant.apply_and_step(command, desired_pos, desired_vel)
-        except InvalidCommand as exc:
-            self._reject(f"step {self._step}: {exc}")
-            rec = self.plant.apply_and_step(None, desired_pos, desired_vel)
-            command = None
+            try:
+                rec = self.plant.apply_and_step(command, desired_pos, desired_vel)
+            except InvalidCommand as exc:
+                self._reject(f"step {self._step}: {exc}")
+                rec = self.plant.apply_and_step(None, desired_pos, desired_vel)
+                command = None
+        except PlantDiverged as exc:
+            # The closed loop is unstable (e.g. a TDE gain alpha too small for the inertia):
+            # stop the run cleanly, state restored, recording intact.
+            self.get_logger().error(f"plant diverged at step {self._step} "
+                                    f"(t = {self._step * self.plant.dt:.3f} s): {exc}")
+            self._finish(code=EXIT_DIVERGED, reason="plant diverged")
+            return
         msg = Interaction()
         topics.ns_to_stamp(self._stamp_ns(), msg.header.stamp)
         msg.assist_torque = [float(v) for v in rec.assist_torque]
