@@ -72,6 +72,8 @@ def effective_parameters(scenario_file: Path, args, out: Path) -> dict:
     # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
     plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
                                             "/ulpes/outer/assist_reference"]
+    if not args.no_record:  # the recorder announces itself once it receives from every publisher
+        plant["startup.wait_for_publishers"].append("/ulpes/recorder/ready")
     inner = section("inner_loop")
     if args.law:
         inner["law"] = args.law

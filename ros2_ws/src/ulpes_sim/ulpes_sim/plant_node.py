@@ -84,7 +84,7 @@ class PlantNode(Node):
         self._pub_exo = self.create_publisher(JointState, topics.EXO_JOINT_STATES, qos)
         self._pub_patient = self.create_publisher(JointState, topics.PATIENT_JOINT_STATES, qos)
         self._pub_interaction = self.create_publisher(Interaction, topics.INTERACTION, qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos)
         self.create_subscription(JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
         self.create_subscription(AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
         self._reference_publishers = CachedCount(

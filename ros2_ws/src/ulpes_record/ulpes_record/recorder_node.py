@@ -1,0 +1,388 @@
+"""Recorder node: every topic of the graph, byte-exact, into a rosbag2-style MCAP bag.
+
+A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing thread) and
+:class:`~ulpes_record.bag_writer.BagWriter` (the file format):
+
+* subscribes with ``raw=True`` (exact wire bytes, no per-type code; rclpy's serialize_message
+  would add uninitialised padding that rosbags rejects) to the topics of parameter ``topics`` at
+  start, and every ``discovery_period`` (wall time) to any other topic that appeared;
+* requests reliable, keep-last 10000 (a 1 kHz lock-step graph loses nothing while the writer
+  thread catches up) and transient-local (what the graph's publishers offer: a recorder that
+  matches a publisher a little late still gets the first messages); a subscription whose
+  publishers offer less (best effort / volatile) is re-created with what they offer;
+* stores the publishers' offered QoS per topic, the scenario YAML (attachment) and the run info
+  (metadata record ``ulpes_sim.run``) in the bag;
+* on SIGINT/SIGTERM keeps taking messages until the middleware queues are empty, then closes the
+  bag (summary, footer, metadata.yaml) and exits 0. After a SIGKILL all completed chunks remain
+  readable (``bag_reader`` reads files without a summary).
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import signal
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from ulpes_common import topics as graph
+from ulpes_common.node_runtime import make_executor
+from ulpes_common.paramspec import ParameterError, ParamSpec
+from ulpes_common.ros_params import declare_parameters, fail
+
+from . import __version__
+from .bag_sink import BagSink
+from .bag_writer import (COMPRESSIONS, DURATION_INFINITE, BagExistsError, BagWriter,
+                         DefinitionNotFoundError, full_type_name, message_definition,
+                         qos_profile_dict)
+
+#: ``/topic:pkg/msg/Type`` entries of the graph contract, subscribed before anything publishes.
+DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in graph.GRAPH_TOPICS.items())
+
+#: Before these all have matched publishers the graph must not start: what the graph publishes
+#: before the recorder matched it is lost once it falls out of the publishers' history (or, for a
+#: short run, when the publisher exits). /rosout is left out (every node publishes it).
+READY_TOPICS = tuple(name for name in graph.GRAPH_TOPICS if name != graph.ROSOUT)
+
+PARAMETERS = (
+    ParamSpec("output_dir", "", "bag folder to create (must not hold a bag); empty: "
+              "./ulpes_bag_<date>_<time>", ""),
+    ParamSpec("topics", list(DEFAULT_TOPICS), "topics subscribed at start, each '/name:pkg/msg/Type' "
+              "or '/name' (type taken from the graph once it publishes)", ""),
+    ParamSpec("discovery_period", 0.5, "wall-time period of the check for new topics "
+              "(0: record only `topics`)", "s", 0.0, 60.0),
+    ParamSpec("chunk_size", 1 << 20, "MCAP chunk size; bounds what a SIGKILL can lose", "B",
+              4096, 1 << 28),
+    ParamSpec("compression", "zstd", "MCAP chunk compression", "", choices=tuple(COMPRESSIONS)),
+    ParamSpec("scenario_name", "", "scenario name stored in the bag", ""),
+    ParamSpec("scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)", ""),
+    ParamSpec("run_info", "{}", "JSON object stored in the bag (law, seed, command line, ...)", ""),
+    ParamSpec("ready.wait_for_topics", list(READY_TOPICS), "topics that must each have a "
+              "publisher, every one of them matched by our subscription, before `ready.topic` is "
+              "offered", ""),
+    ParamSpec("ready.topic", "/ulpes/recorder/ready", "std_msgs/msg/Empty publisher created "
+              "when the recorder is ready: a node can wait for it before its first step (no "
+              "message lost to slow discovery); empty: none", ""),
+)
+
+#: Subscriber history: deep enough that a 1 kHz topic can wait ~10 s for the writer thread.
+RECORDER_DEPTH = 10000
+_READY_PERIOD = 0.05   # s (wall) between checks of the ready condition
+_DRAIN_IDLE = 0.2      # s without a message that means "middleware queues are empty"
+_DRAIN_MAX = 5.0       # s: give up draining after this long (a graph still publishing)
+_INFINITE_NS = 2147483647 * 1_000_000_000  # Fast DDS reports "infinite" as 2^31-1 s + ...
+
+
+def parse_topic_entry(entry: str) -> tuple[str, str | None]:
+    """``'/a/b:pkg/msg/T'`` -> (``'/a/b'``, ``'pkg/msg/T'``); ``'/a/b'`` -> (``'/a/b'``, None)."""
+    name, _, type_name = entry.strip().partition(":")
+    if not name.startswith("/"):
+        raise ValueError(f"topic {name!r} must be an absolute name")
+    return name, (full_type_name(type_name.strip()) if type_name.strip() else None)
+
+
+def message_class(type_name: str):
+    """The generated Python class of ``pkg/msg/Type`` (no rosidl_runtime_py in the wheels)."""
+    pkg, ns, name = full_type_name(type_name).split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def _duration_dict(duration) -> dict:
+    ns = duration.nanoseconds
+    if ns <= 0 or ns >= _INFINITE_NS:  # 0 = "unspecified"/default in rmw = infinite
+        return dict(DURATION_INFINITE)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def offered_qos(profile: QoSProfile) -> dict:
+    """A publisher's QoS in rosbag2's offered_qos_profiles form."""
+    return qos_profile_dict(
+        history=profile.history.name.lower(), depth=profile.depth,
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline=_duration_dict(profile.deadline), lifespan=_duration_dict(profile.lifespan),
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration=_duration_dict(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def requested_qos(publisher_profiles: list[QoSProfile]) -> QoSProfile:
+    """Reliable / transient-local unless some publisher offers less (then what it offers)."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in publisher_profiles)
+    transient = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publisher_profiles)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient
+                      else DurabilityPolicy.VOLATILE,
+                      liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+class _Recording:
+    """One recorded topic: its subscription and the sink key its bytes are queued under."""
+
+    __slots__ = ("topic", "type_name", "definition", "msg_class", "subscription", "qos", "key",
+                 "received")
+
+    def __init__(self, topic, type_name, definition, msg_class):
+        self.topic, self.type_name, self.definition = topic, type_name, definition
+        self.msg_class = msg_class
+        self.subscription = None
+        self.qos: QoSProfile | None = None
+        self.key: int | None = None
+        self.received = 0
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        p = declare_parameters(self, PARAMETERS)
+        self._params = p
+        try:
+            self._run_info = json.loads(p["run_info"])
+            if not isinstance(self._run_info, dict):
+                raise ValueError("not an object")
+        except ValueError:
+            fail(self, ParameterError("run_info", p["run_info"], "a JSON object"))
+        try:
+            wanted = [parse_topic_entry(e) for e in p["topics"]]
+        except ValueError as exc:
+            fail(self, ParameterError("topics", list(p["topics"]), f"'/name[:pkg/msg/Type]' ({exc})"))
+        scenario_text = None
+        if p["scenario_file"]:
+            try:
+                scenario_text = Path(p["scenario_file"]).read_bytes()
+            except OSError as exc:
+                fail(self, ParameterError("scenario_file", p["scenario_file"],
+                                          f"a readable file ({exc.strerror})"))
+        folder = p["output_dir"] or datetime.now().strftime("ulpes_bag_%Y%m%d_%H%M%S")
+        try:
+            self._bag = BagWriter(folder, chunk_size=p["chunk_size"],
+                                  compression=p["compression"])
+        except (BagExistsError, OSError) as exc:
+            fail(self, ParameterError("output_dir", folder, f"a new bag folder ({exc})"))
+        self._store_run_info(scenario_text)
+        self._sink = BagSink(self._bag)
+        self._sink.start()
+
+        self._recordings: dict[str, _Recording] = {}
+        self._pending: dict[str, None] = {}  # listed without a type: wait for the graph
+        self._ignored: set[str] = set()
+        for name, type_name in wanted:
+            if type_name is None:
+                self._pending[name] = None
+            else:
+                self._record(name, type_name)
+        # Wall-time timer (the node runs on /clock): discovery, QoS adaptation, and a regular
+        # return to Python so that our signal handler runs even while no message arrives.
+        self._discover_all = p["discovery_period"] > 0
+        self._discovery = self.create_timer(p["discovery_period"] or 0.5, self._discover,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._discover()
+        self._ready_publisher = None
+        self._ready_timer = None
+        if p["ready.topic"]:
+            self._ready_timer = self.create_timer(_READY_PERIOD, self._check_ready,
+                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"recording {len(self._recordings)} topics to {self._bag.folder} "
+            f"(chunks {p['chunk_size']} B, {p['compression']}; "
+            f"discovery {'every %g s' % p['discovery_period'] if self._discover_all else 'off'})")
+
+    # --- bag content -------------------------------------------------------------------------
+    def _store_run_info(self, scenario_text: bytes | None) -> None:
+        p = self._params
+        info = {"recorder": f"ulpes_record {__version__}",
+                "scenario_name": p["scenario_name"], "scenario_file": p["scenario_file"],
+                "started_at": datetime.now().astimezone().isoformat(timespec="seconds")}
+        for key, value in self._run_info.items():
+            info[str(key)] = value if isinstance(value, str) else json.dumps(value)
+        info["run_info"] = p["run_info"]
+        self._bag.add_metadata("ulpes_sim.run", info)
+        self._bag.set_custom_data({k: info[k] for k in ("scenario_name", "law", "seed")
+                                   if k in info})
+        if scenario_text is not None:
+            self._bag.add_attachment("scenario.yaml", scenario_text, "application/yaml",
+                                     create_time_ns=time.time_ns())
+
+    # --- subscriptions -----------------------------------------------------------------------
+    def _record(self, topic: str, type_name: str) -> None:
+        try:
+            msg_class = message_class(type_name)
+            definition = message_definition(type_name)
+        except (ImportError, AttributeError, DefinitionNotFoundError) as exc:
+            if topic not in self._ignored:
+                self._ignored.add(topic)
+                self.get_logger().warn(f"not recording {topic}: type {type_name} unknown ({exc})")
+            return
+        rec = _Recording(topic, type_name, definition, msg_class)
+        self._recordings[topic] = rec
+        self._subscribe(rec, [i.qos_profile for i in self.get_publishers_info_by_topic(topic)])
+
+    def _subscribe(self, rec: _Recording, publisher_profiles: list) -> None:
+        qos = requested_qos(publisher_profiles)
+        if rec.topic == graph.ROSOUT:
+            qos.depth = 1000  # rcl's rosout publishers keep 1000 (transient local, 10 s lifespan)
+        if rec.subscription is not None:
+            self.destroy_subscription(rec.subscription)
+        rec.qos = qos
+        put = self._sink.put_clock if rec.type_name == "rosgraph_msgs/msg/Clock" else self._sink.put
+
+        def on_message(data: bytes, rec=rec, put=put) -> None:
+            if rec.key is None:
+                self._register(rec)
+            rec.received += 1
+            put((rec.key, data))
+
+        rec.subscription = self.create_subscription(rec.msg_class, rec.topic, on_message, qos,
+                                                    raw=True)
+
+    def _register(self, rec: _Recording) -> None:
+        """First message of a topic: write its channel with the publishers' offered QoS."""
+        offered = [offered_qos(i.qos_profile) for i in self.get_publishers_info_by_topic(rec.topic)]
+        rec.key = self._sink.register(rec.topic, rec.type_name, rec.definition, offered)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            rec = self._recordings.get(topic)
+            if rec is not None:
+                self._adapt(rec)
+                continue
+            if topic in self._ignored or (not self._discover_all and topic not in self._pending):
+                continue
+            if len(types) != 1:
+                self._ignored.add(topic)
+                self.get_logger().warn(f"not recording {topic}: several types {types}")
+                continue
+            self._pending.pop(topic, None)
+            self._record(topic, types[0])
+            if topic in self._recordings:
+                self.get_logger().info(f"recording {topic} ({types[0]}), appeared later")
+
+    def _adapt(self, rec: _Recording) -> None:
+        """Re-create a subscription its publishers cannot serve (they offer less than we ask)."""
+        profiles = [i.qos_profile for i in self.get_publishers_info_by_topic(rec.topic)]
+        if not profiles:
+            return
+        wanted = requested_qos(profiles)
+        if (wanted.reliability, wanted.durability) != (rec.qos.reliability, rec.qos.durability):
+            self.get_logger().info(
+                f"{rec.topic}: publishers offer {wanted.reliability.name.lower()}/"
+                f"{wanted.durability.name.lower()}; re-subscribing with that")
+            self._subscribe(rec, profiles)
+
+    # --- readiness -----------------------------------------------------------------------------
+    def unmatched_topics(self) -> list[str]:
+        """Topics of ``ready.wait_for_topics`` without a publisher, or with one we do not match."""
+        missing = []
+        for topic in self._params["ready.wait_for_topics"]:
+            rec = self._recordings.get(topic)
+            publishers = self.count_publishers(topic)
+            if rec is None or publishers == 0:
+                missing.append(topic)
+            elif rec.subscription.get_publisher_count() < publishers:
+                self._adapt(rec)  # an incompatible QoS would never match: fix it now
+                missing.append(topic)
+        return missing
+
+    def _check_ready(self) -> None:
+        if self._ready_publisher is not None or self.unmatched_topics():
+            return
+        from std_msgs.msg import Empty
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._ready_publisher = self.create_publisher(Empty, self._params["ready.topic"], qos)
+        self._ready_publisher.publish(Empty())
+        self._ready_timer.cancel()
+        self.get_logger().info(f"ready: every publisher of {len(self._params['ready.wait_for_topics'])} "
+                               f"topics matched; offering {self._params['ready.topic']}")
+
+    # --- shutdown ----------------------------------------------------------------------------
+    def total_received(self) -> int:
+        return sum(r.received for r in self._recordings.values())
+
+    def finish(self) -> int:
+        """Close the bag; log and return the number of messages written."""
+        for rec in self._recordings.values():
+            if rec.key is None:  # subscribed but silent: still list it in the bag, with 0
+                self._register(rec)
+        rtf = self._sink.real_time_factor()
+        final = {"ulpes_sim.recording": {
+            "messages_received": self.total_received(),
+            "max_queue_backlog": self._sink.max_backlog,
+            "real_time_factor": "" if rtf is None else f"{rtf:.6g}",
+            "clock_span": json.dumps(self._sink.clock_span),
+            "finished_at": datetime.now().astimezone().isoformat(timespec="seconds")}}
+        counts = self._sink.close(final)
+        log = self.get_logger()
+        total = sum(counts.values())
+        log.info(f"wrote {total} messages on {len(counts)} topics to {self._bag.folder}"
+                 + (f" (real-time factor {rtf:.3g})" if rtf else ""))
+        for topic in sorted(counts):
+            log.info(f"  {topic}: {counts[topic]}")
+        return total
+
+
+def _spin_until_quiet(executor, node: Recorder) -> None:
+    """After a stop request: take what the middleware still holds, until nothing arrives."""
+    deadline = time.monotonic() + _DRAIN_MAX
+    never = Future()
+    while time.monotonic() < deadline:
+        before = node.total_received()
+        executor.spin_until_future_complete(never, timeout_sec=_DRAIN_IDLE)
+        if node.total_received() == before:
+            return
+
+
+def main(args=None) -> None:
+    # Our own signal handling: rclpy's would shut the context down at once, dropping whatever
+    # the middleware still queues for us; we first drain those queues, then close the bag.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = Future()
+    signals = {signal.SIGINT: signal.getsignal(signal.SIGINT),
+               signal.SIGTERM: signal.getsignal(signal.SIGTERM)}
+
+    def on_signal(signum, _frame):
+        if stop.done():  # second signal: give up draining
+            raise KeyboardInterrupt
+        stop.set_result(signum)
+
+    for sig in signals:
+        signal.signal(sig, on_signal)
+    node = None
+    code = 0
+    try:
+        node = Recorder()
+        executor = make_executor("events")
+        executor.add_node(node)
+        try:
+            while not stop.done():  # (rclpy 7.1.6's EventsExecutor never returns without a timeout)
+                executor.spin_until_future_complete(stop, timeout_sec=1.0)
+            _spin_until_quiet(executor, node)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            node.finish()  # also when a callback raised: the bag is closed either way
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        for sig, handler in signals.items():
+            signal.signal(sig, handler)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
