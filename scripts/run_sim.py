@@ -153,10 +153,16 @@ class Progress:
         self.sim_time = 0.0
         self.t_start: float | None = None
         self._last_len = 0
+        self._last_tenth = -1
+        self._tty = sys.stderr.isatty()
+
+    def start(self) -> None:
+        """The plant published step 0: the real-time factor counts from here."""
+        self.t_start = time.monotonic()
 
     def update(self, sim_time: float) -> None:
         if self.t_start is None:
-            self.t_start = time.monotonic()
+            self.start()
         self.sim_time = sim_time
         if not self.enabled:
             return
@@ -169,6 +175,12 @@ class Progress:
                    f"wall {wall:5.1f} s"
         else:
             text = f"{sim_time:8.1f} s sim  RTF {rtf:4.2f}  wall {wall:5.1f} s"
+        if not self._tty:  # a log file: one line per tenth of the run, no carriage returns
+            tenth = int(10 * sim_time / self.duration) if self.duration else int(sim_time / 10)
+            if tenth != self._last_tenth:
+                self._last_tenth = tenth
+                sys.stderr.write(text + "\n")
+            return
         sys.stderr.write("\r" + text.ljust(self._last_len))
         sys.stderr.flush()
         self._last_len = len(text)
@@ -262,6 +274,8 @@ def main(argv=None) -> int:
                     break
 
         def watch_plant(line: str) -> None:
+            if "start-up condition met" in line:
+                progress.start()
             if "sim_time=" in line:
                 try:
                     progress.update(float(line.split("sim_time=")[1].split()[0]))
