@@ -317,6 +317,30 @@ def test_default_initial_pose_is_ik_of_path_start_plus_offset(plants):
     assert 0.0 < m.true_patient_position[1] < math.pi  # elbow branch θ2 > 0
 
 
+def test_exo_offset_starts_the_exo_off_the_patient_and_the_straps_pull(plants):
+    base = plants()
+    off = (5e-3, -2e-2)
+    plant = plants({"initial.exo_offset": off})
+    assert plant.initial_position == base.initial_position  # θ_p(0) unchanged
+    m = plant.measure()
+    np.testing.assert_allclose(np.subtract(m.true_exo_position, m.true_patient_position), off,
+                               atol=1e-15)
+    np.testing.assert_allclose(m.true_exo_position, plant.initial_exo_position, atol=0)
+    # pybullet's own joint state is the offset pose too (not just the cached tuple)
+    for j in (0, 1):
+        assert p.getJointState(plant.exo_body, j, physicsClientId=plant.client)[0] == \
+            pytest.approx(plant.initial_exo_position[j], abs=1e-15)
+    assert m.true_exo_velocity == (0.0, 0.0) == m.true_patient_velocity
+    # t = 0: strap torque K_s·(θ_e − θ_p) (at rest), pulling the patient towards the exo
+    rec = plant.apply_and_step((0.0, 0.0))
+    np.testing.assert_allclose(rec.assist_torque, np.multiply((200.0, 200.0), off), rtol=1e-12)
+    # and the offset is the same in joint mode; out of range is rejected
+    j = plants(joint_pose((0.2, 1.0), **{"initial.exo_offset": off}))
+    np.testing.assert_allclose(j.measure().true_exo_position, (0.2 + off[0], 1.0 + off[1]))
+    with pytest.raises(ParameterError, match="initial.exo_offset"):
+        PlantConfig.from_params({"initial.exo_offset": (0.6, 0.0)})
+
+
 def test_random_initial_pose_is_seeded_and_bounded(plants):
     params = {"initial.mode": "random", "initial.random_range": (0.1, 0.05)}
     a, b, c = plants(params, 1), plants(params, 1), plants(params, 2)

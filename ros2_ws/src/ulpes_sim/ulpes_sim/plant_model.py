@@ -133,6 +133,9 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
               low=-2 * _PI, high=2 * _PI, length=2),
     ParamSpec("initial.random_range", (0.05, 0.05), "half-width r of the uniform offset in mode "
               "random", "rad", low=0.0, high=_PI, length=2),
+    ParamSpec("initial.exo_offset", (0.0, 0.0), "θ_e(0) − θ_p(0): the exoskeleton starts off "
+              "the patient (an initial tracking error; the straps pull from t = 0), any "
+              "initial.mode", "rad", low=-0.5, high=0.5, length=2),
 )
 
 _SUBSTEPS_SPEC = next(s for s in PLANT_PARAMS if s.name == "physics.substeps")
@@ -186,6 +189,7 @@ class PlantConfig:
     initial_offset: tuple[float, float]
     initial_joint_position: tuple[float, float]
     initial_random_range: tuple[float, float]
+    initial_exo_offset: tuple[float, float]
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any] | None = None) -> "PlantConfig":
@@ -213,6 +217,7 @@ class PlantConfig:
             initial_offset=v["initial.offset"],
             initial_joint_position=v["initial.joint_position"],
             initial_random_range=v["initial.random_range"],
+            initial_exo_offset=v["initial.exo_offset"],
         )
         if cfg.initial_mode != "joint":
             l1, l2 = cfg.patient.lengths
@@ -371,6 +376,9 @@ class Plant:
         self.mass_factors = f
         q0 = initial_patient_position(cfg, np.random.default_rng(ss_init))
         self.initial_position = (float(q0[0]), float(q0[1]))
+        #: θ_e(0) = θ_p(0) + initial.exo_offset.
+        self.initial_exo_position = (self.initial_position[0] + cfg.initial_exo_offset[0],
+                                     self.initial_position[1] + cfg.initial_exo_offset[1])
         self._noise_rng = random.Random(int(ss_noise.generate_state(1)[0]))
 
         self.dt = cfg.dt
@@ -392,7 +400,7 @@ class Plant:
         except Exception:
             self.close()
             raise
-        self._qe = self._qp = self.initial_position
+        self._qe, self._qp = self.initial_exo_position, self.initial_position
         self._ve = self._vp = (0.0, 0.0)
         self._draw_noise()
 
@@ -411,9 +419,10 @@ class Plant:
                                        0.02)
         self.patient_body = self._load_arm("patient", self.patient_arm,
                                            "0.9 0.6 0.4 0.8" if gui else None, -0.02)
-        for body in (self.exo_body, self.patient_body):
+        for body, q0 in ((self.exo_body, self.initial_exo_position),
+                         (self.patient_body, self.initial_position)):
             for j in (0, 1):
-                p.resetJointState(body, j, self.initial_position[j], 0.0, physicsClientId=c)
+                p.resetJointState(body, j, q0[j], 0.0, physicsClientId=c)
         if gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
             p.resetDebugVisualizerCamera(1.0, 0.0, -89.0, (0.3, 0.0, 0.0), physicsClientId=c)
