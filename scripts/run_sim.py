@@ -127,6 +127,16 @@ class NodeProcess:
     def poll(self):
         return self.proc.poll()
 
+    def memory_kib(self, field: str = "VmRSS") -> int:
+        """Resident memory of the node's process (VmRSS now, VmHWM its peak), KiB."""
+        try:
+            for line in open(f"/proc/{self.proc.pid}/status"):
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+        except OSError:
+            pass
+        return 0
+
     def signal(self, sig) -> None:
         if self.proc.poll() is None:
             try:
@@ -259,6 +269,7 @@ def main(argv=None) -> int:
     status, failure = 0, None
     t_wall0 = time.monotonic()
     plant_summary = {}
+    memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
     try:
         order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
         for name in order:
@@ -286,7 +297,15 @@ def main(argv=None) -> int:
         if "plant" in nodes:
             nodes["plant"].watchers.append(watch_plant)
 
+        last_mem = 0.0
         while failure is None and not interrupted["value"]:
+            if time.monotonic() - last_mem > 1.0:
+                last_mem = time.monotonic()
+                memory["peak_graph_kib"] = max(memory["peak_graph_kib"],
+                                               sum(n.memory_kib() for n in nodes.values()))
+                for name, n in nodes.items():
+                    memory["peak_node_kib"][name] = max(memory["peak_node_kib"].get(name, 0),
+                                                        n.memory_kib("VmHWM"))
             plant_code = nodes["plant"].poll() if "plant" in nodes else 0
             dead = [n for n, p in nodes.items() if n != "plant" and p.poll() is not None]
             if dead:
@@ -323,6 +342,10 @@ def main(argv=None) -> int:
     rtf = _parse_rtf(plant_summary.get("line", ""))
     if rtf is not None:
         summary["real_time_factor"] = rtf
+    # Sampled once per second while running: the sum of the nodes' resident memory.
+    summary["peak_graph_memory_mib"] = round(memory["peak_graph_kib"] / 1024, 1)
+    summary["peak_node_memory_mib"] = {k: round(v / 1024, 1)
+                                       for k, v in memory["peak_node_kib"].items()}
     if bag.exists():
         try:
             from ulpes_record.metrics import compute_metrics
@@ -432,6 +455,12 @@ def _print_summary(summary: dict) -> None:
     elif "metrics_error" in summary:
         lines.append(f"  metrics unavailable: {summary['metrics_error']}")
     lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
+    if summary.get("peak_graph_memory_mib"):
+        lines.append(f"  {'peak memory of the graph':30s} {summary['peak_graph_memory_mib']:.0f} MiB")
+    bag = Path(summary["bag"]) if "bag" in summary else None
+    if bag is not None and bag.is_dir():
+        size = sum(f.stat().st_size for f in bag.iterdir()) / 2**20
+        lines.append(f"  {'bag size':30s} {size:.1f} MiB")
     if "bag" in summary:
         lines.append(f"  {'recording':30s} {summary['bag']}")
     if summary.get("plots"):
