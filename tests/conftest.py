@@ -29,6 +29,12 @@ def ros_env():
     return env
 
 
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the test process dies, even by SIGKILL (no orphans)."""
+    import ctypes
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 class Processes:
     """Starts child processes in their own process groups and always kills them at the end."""
 
@@ -37,7 +43,8 @@ class Processes:
 
     def start(self, args, env, **kw) -> subprocess.Popen:
         p = subprocess.Popen(args, env=env, start_new_session=True, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, **kw)
+                             stderr=subprocess.STDOUT, text=True, preexec_fn=_die_with_parent,
+                             **kw)
         self.procs.append(p)
         return p
 
