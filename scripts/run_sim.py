@@ -454,6 +454,9 @@ def _print_summary(summary: dict) -> None:
             lines.append(f"  {label:30s} {val}")
     elif "metrics_error" in summary:
         lines.append(f"  metrics unavailable: {summary['metrics_error']}")
+    else:  # no recording: only what run_sim measured itself
+        if summary.get("real_time_factor") is not None:
+            lines.append(f"  {'real-time factor':30s} {summary['real_time_factor']:.3g}")
     lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
     if summary.get("peak_graph_memory_mib"):
         lines.append(f"  {'peak memory of the graph':30s} {summary['peak_graph_memory_mib']:.0f} MiB")
