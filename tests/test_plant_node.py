@@ -80,3 +80,15 @@ def test_bad_parameter_stops_the_node_naming_it(ros_env):
     assert out.returncode == 2
     text = out.stdout + out.stderr
     assert "command_timeout" in text and "(0, inf)" in text and "-1.0" in text
+
+
+def test_realtime_mode_paces_to_the_wall_clock_with_the_latest_command(processes, ros_env,
+                                                                      tmp_path):
+    data, log = _run(processes, ros_env, tmp_path, "realtime",
+                     ["mode:=realtime", "duration:=0.5"])
+    assert "run finished (duration reached): 500 steps" in log
+    rtf = float(re.findall(r"real-time factor ([0-9.]+)", log)[-1])
+    assert rtf <= 1.1, f"real-time mode ran faster than the wall clock ({rtf})"
+    assert len(data["exo"]) >= 100  # the stand-in saw the states and answered some
+    assert all(math.isfinite(v) for row in data["exo"] for v in row)
+    _counter(log, "late_commands")  # counted (how many depends on the machine's load)
