@@ -4,7 +4,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from conftest import REPO
+
+pytestmark = pytest.mark.integration  # runs the bootstrap as a subprocess (and rebuilds once)
 
 
 def _run_bootstrap():
