@@ -200,7 +200,7 @@ def _ensure_build() -> bool:
     except BootstrapError as exc:
         raise BootstrapError(f"{exc}\n  per-package logs: {log_dir / 'latest_build'}; fix the "
                              "package and run again (only changed packages rebuild).") from None
-    (STAMPS / "ros-env.json").unlink(missing_ok=True)
+    (STAMPS / "ros-env-v2.json").unlink(missing_ok=True)
     stamp.write_text(json.dumps(digests, indent=1))
     _say(f"built in {time.monotonic() - t0:.0f} s")
     return True
@@ -208,7 +208,7 @@ def _ensure_build() -> bool:
 
 def ros_environment() -> dict:
     """The environment of a shell that sourced the workspace (cached per build)."""
-    cache = STAMPS / "ros-env.json"
+    cache = STAMPS / "ros-env-v2.json"
     if cache.is_file():
         return json.loads(cache.read_text())
     setup = WS / "install" / "setup.sh"
@@ -222,10 +222,36 @@ def ros_environment() -> dict:
     env = json.loads(out.stdout.strip().splitlines()[-1])
     for key in ("_ROS_WHEELS_BOOTSTRAP_COMPLETE", "PWD", "OLDPWD", "SHLVL", "_"):
         env.pop(key, None)
-    # Only the variables the workspace adds; the rest comes from the caller at exec time.
-    delta = {k: v for k, v in env.items() if os.environ.get(k) != v}
+    # Only what the workspace adds. Path lists keep just their new entries, which are prepended
+    # to the caller's own value at exec time (so a cached PATH never hides the caller's).
+    delta = {}
+    for key, value in env.items():
+        old = os.environ.get(key)
+        if old == value:
+            continue
+        if key in PATH_LISTS and old:
+            mine = old.split(os.pathsep)
+            value = os.pathsep.join(p for p in value.split(os.pathsep) if p and p not in mine)
+            key = "+" + key
+        delta[key] = value
     cache.write_text(json.dumps(delta, indent=1))
     return delta
+
+
+PATH_LISTS = ("PATH", "LD_LIBRARY_PATH", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH",
+              "COLCON_PREFIX_PATH")
+
+
+def apply_environment(delta: dict, env: dict) -> dict:
+    """``env`` with the workspace's variables: '+KEY' entries are prepended to KEY."""
+    env = dict(env)
+    for key, value in delta.items():
+        if key.startswith("+"):
+            key = key[1:]
+            env[key] = os.pathsep.join(p for p in (value, env.get(key, "")) if p)
+        else:
+            env[key] = value
+    return env
 
 
 def ensure(reexec: bool = True) -> None:
@@ -246,8 +272,7 @@ def ensure(reexec: bool = True) -> None:
         sys.exit(130)
     if not reexec:
         return
-    env = dict(os.environ)
-    env.update(delta)
+    env = apply_environment(delta, os.environ)
     env[ENV_MARKER] = "1"
     env.setdefault("PYTHONUNBUFFERED", "1")
     py = str(_venv_python())
