@@ -200,19 +200,24 @@ def _ensure_build() -> bool:
     except BootstrapError as exc:
         raise BootstrapError(f"{exc}\n  per-package logs: {log_dir / 'latest_build'}; fix the "
                              "package and run again (only changed packages rebuild).") from None
-    (STAMPS / "ros-env-v2.json").unlink(missing_ok=True)
+    (STAMPS / "ros-env-v3.json").unlink(missing_ok=True)
     stamp.write_text(json.dumps(digests, indent=1))
     _say(f"built in {time.monotonic() - t0:.0f} s")
     return True
 
 
 def ros_environment() -> dict:
-    """The environment of a shell that sourced the workspace (cached per build)."""
-    cache = STAMPS / "ros-env-v2.json"
+    """What sourcing the workspace adds, measured from a minimal environment (cached per build).
+
+    Computed from a clean base, never from the caller's environment: a caller that already had
+    the workspace sourced (a test, a nested script) must not produce a cache that lacks it."""
+    cache = STAMPS / "ros-env-v3.json"
     if cache.is_file():
         return json.loads(cache.read_text())
     setup = WS / "install" / "setup.sh"
-    base = _build_env()
+    base = {"PATH": f"{VENV / 'bin'}{os.pathsep}/usr/bin{os.pathsep}/bin",
+            "HOME": os.environ.get("HOME", "/root"), "AMENT_PREFIX_PATH": str(VENV),
+            "CMAKE_PREFIX_PATH": str(VENV), "VIRTUAL_ENV": str(VENV)}
     # setup.sh fails under `set -u` and needs COLCON_CURRENT_PREFIX when sourced from sh.
     script = (f'COLCON_CURRENT_PREFIX="{WS / "install"}"; . "{setup}" >/dev/null; '
               f'"{_venv_python()}" -c "import os, json; print(json.dumps(dict(os.environ)))"')
@@ -220,20 +225,18 @@ def ros_environment() -> dict:
     if out.returncode != 0:
         raise BootstrapError(f"sourcing {setup} failed: {out.stderr.strip()[-2000:]}")
     env = json.loads(out.stdout.strip().splitlines()[-1])
-    for key in ("_ROS_WHEELS_BOOTSTRAP_COMPLETE", "PWD", "OLDPWD", "SHLVL", "_"):
+    for key in ("_ROS_WHEELS_BOOTSTRAP_COMPLETE", "PWD", "OLDPWD", "SHLVL", "_", "HOME"):
         env.pop(key, None)
-    # Only what the workspace adds. Path lists keep just their new entries, which are prepended
-    # to the caller's own value at exec time (so a cached PATH never hides the caller's).
+    # Path lists keep the entries the workspace needs; they are prepended to the caller's own
+    # value at exec time (a cached PATH never hides the caller's). Other variables are set.
     delta = {}
     for key, value in env.items():
-        old = os.environ.get(key)
-        if old == value:
-            continue
-        if key in PATH_LISTS and old:
-            mine = old.split(os.pathsep)
-            value = os.pathsep.join(p for p in value.split(os.pathsep) if p and p not in mine)
-            key = "+" + key
-        delta[key] = value
+        if key in PATH_LISTS:
+            ours = [e for e in value.split(os.pathsep) if e and e not in
+                    ("/usr/bin", "/bin")]  # the minimal base's own entries are the caller's job
+            delta["+" + key] = os.pathsep.join(ours)
+        elif base.get(key) != value or key == "VIRTUAL_ENV":
+            delta[key] = value
     cache.write_text(json.dumps(delta, indent=1))
     return delta
 
@@ -243,12 +246,15 @@ PATH_LISTS = ("PATH", "LD_LIBRARY_PATH", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMA
 
 
 def apply_environment(delta: dict, env: dict) -> dict:
-    """``env`` with the workspace's variables: '+KEY' entries are prepended to KEY."""
+    """``env`` with the workspace's variables: '+KEY' entries are prepended to KEY (those it
+    already holds are not repeated)."""
     env = dict(env)
     for key, value in delta.items():
         if key.startswith("+"):
             key = key[1:]
-            env[key] = os.pathsep.join(p for p in (value, env.get(key, "")) if p)
+            have = [p for p in env.get(key, "").split(os.pathsep) if p]
+            add = [p for p in value.split(os.pathsep) if p and p not in have]
+            env[key] = os.pathsep.join(add + have)
         else:
             env[key] = value
     return env
