@@ -52,6 +52,9 @@ class InnerLoopNode(Node):
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
         self._last_answered = -1
+        # Per-step messages are allocated once and refilled (publish() serialises at once).
+        self._command_msg = JointTorqueCommand()
+        self._state_msg = InnerLoopState()
         self.get_logger().info(f"inner loop ready: law = {p['law']}")
 
     def _on_input(self, name: str, msg) -> None:
@@ -78,11 +81,11 @@ class InnerLoopNode(Node):
         out = self.controller.update(
             stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
             patient.velocity, ref.assist_torque if ref is not None else _ZERO)
-        cmd = JointTorqueCommand()
+        cmd = self._command_msg
         cmd.header.stamp = exo.header.stamp
         cmd.effort = out.torque_saturated
         self._pub_command.publish(cmd)
-        state = InnerLoopState()
+        state = self._state_msg
         state.header.stamp = exo.header.stamp
         state.law = out.law
         state.reference_position = out.reference_position

@@ -43,6 +43,7 @@ class OuterLoopNode(Node):
         self._interaction_publishers = CachedCount(
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered
+        self._reference_msg = AssistReference()  # refilled each step
         self.get_logger().info(f"outer loop ready: path = {p['trajectory.name']}")
 
     def _on_input(self, name: str, msg) -> None:
@@ -66,7 +67,7 @@ class OuterLoopNode(Node):
             else:
                 self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
         out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
-        ref = AssistReference()
+        ref = self._reference_msg
         ref.header.stamp = patient.header.stamp
         ref.cycle = out.cycle
         ref.cycle_duration = out.cycle_duration

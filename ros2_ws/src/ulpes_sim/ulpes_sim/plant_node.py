@@ -102,6 +102,9 @@ class PlantNode(Node):
         self._t_start_wall = time.monotonic()
         self._t_run_wall = None
 
+        # Per-step messages are allocated once and refilled (publish() serialises at once).
+        self._clock_msg = ClockMsg()
+        self._interaction_msg = Interaction()
         self._exo_msg = JointState(name=list(topics.EXO_JOINT_NAMES))
         self._patient_msg = JointState(name=list(topics.PATIENT_JOINT_NAMES))
         self._applied_motor = (0.0, 0.0)
@@ -122,7 +125,7 @@ class PlantNode(Node):
 
     def _publish_state(self) -> None:
         ns = self._stamp_ns()
-        clock = ClockMsg()
+        clock = self._clock_msg
         topics.ns_to_stamp(ns, clock.clock)
         self._pub_clock.publish(clock)
         m = self.plant.measure()
@@ -158,7 +161,7 @@ class PlantNode(Node):
                                     f"(t = {self._step * self.plant.dt:.3f} s): {exc}")
             self._finish(code=EXIT_DIVERGED, reason="plant diverged")
             return
-        msg = Interaction()
+        msg = self._interaction_msg
         topics.ns_to_stamp(self._stamp_ns(), msg.header.stamp)
         msg.assist_torque = [float(v) for v in rec.assist_torque]
         msg.muscle_torque = [float(v) for v in rec.muscle_torque]
