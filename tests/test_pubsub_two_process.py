@@ -10,7 +10,10 @@ import time, rclpy
 from ulpes_msgs.msg import JointTorqueCommand
 rclpy.init()
 node = rclpy.create_node("test_publisher")
-pub = node.create_publisher(JointTorqueCommand, "/ulpes/test/command", 10)
+from ulpes_common.topics import graph_qos
+# Reliable + transient-local, as the graph uses: discovery finishing on the two sides at
+# different moments must not lose the first message.
+pub = node.create_publisher(JointTorqueCommand, "/ulpes/test/command", graph_qos(100))
 deadline = time.monotonic() + 20
 while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -31,7 +34,8 @@ from ulpes_msgs.msg import JointTorqueCommand
 rclpy.init()
 node = rclpy.create_node("test_subscriber")
 got = []
-node.create_subscription(JointTorqueCommand, "/ulpes/test/command", got.append, 10)
+from ulpes_common.topics import graph_qos
+node.create_subscription(JointTorqueCommand, "/ulpes/test/command", got.append, graph_qos(100))
 deadline = time.monotonic() + 20
 while len(got) < 20 and time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.05)
