@@ -14,33 +14,18 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _bootstrap  # noqa: E402
 
-#: node name -> (package, console script)
-NODES = {
-    "plant": ("ulpes_sim", "plant"),
-    "outer_loop": ("ulpes_control", "outer_loop"),
-    "inner_loop": ("ulpes_control", "inner_loop"),
-    "recorder": ("ulpes_record", "recorder"),
-}
-
 
 def node_command(name: str, params_file: str | None = None, ros_args: list[str] = ()) -> list[str]:
     """argv that runs node ``name`` (inside the workspace environment)."""
-    package, script = NODES[name]
-    exe = _bootstrap.WS / "install" / package / "lib" / package / script
-    args = [str(_bootstrap._venv_python()), str(exe)]
-    extra = list(ros_args)
-    if extra and extra[0] == "--ros-args":
-        extra = extra[1:]
-    if params_file or extra:
-        args.append("--ros-args")
-        if params_file:
-            args += ["--params-file", str(params_file)]
-        args += extra
-    return args
+    from ulpes_bringup.nodes import node_command as command
+
+    return command(name, params_file, ros_args)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    from ulpes_bringup.nodes import NODES
+
     parser.add_argument("name", choices=sorted(NODES))
     parser.add_argument("--params-file", help="ROS 2 parameter YAML (e.g. scenarios/case1.yaml)")
     args, rest = parser.parse_known_args()

@@ -1,0 +1,37 @@
+"""The graph's nodes: name -> (package, console script), and the argv that starts one."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+#: node name -> (package, console script); also the order run_sim starts them in.
+NODES = {
+    "recorder": ("ulpes_record", "recorder"),
+    "outer_loop": ("ulpes_control", "outer_loop"),
+    "inner_loop": ("ulpes_control", "inner_loop"),
+    "plant": ("ulpes_sim", "plant"),
+}
+NODE_ORDER = tuple(NODES)
+
+
+def executable(name: str) -> Path:
+    """The console script of node ``name`` in the sourced workspace (``lib/<pkg>/<script>``)."""
+    from ament_index_python.packages import get_package_prefix
+
+    package, script = NODES[name]
+    return Path(get_package_prefix(package)) / "lib" / package / script
+
+
+def node_command(name: str, params_file: str | Path | None = None,
+                 ros_args: list[str] = ()) -> list[str]:
+    """argv that runs node ``name`` with this interpreter (the venv's, workspace sourced)."""
+    args = [sys.executable, str(executable(name))]
+    extra = list(ros_args)
+    if extra and extra[0] == "--ros-args":
+        extra = extra[1:]
+    if params_file or extra:
+        args.append("--ros-args")
+        if params_file:
+            args += ["--params-file", str(params_file)]
+        args += extra
+    return args

@@ -1,0 +1,97 @@
+"""Node processes of a run: start each in its own process group with its log, stop them all."""
+from __future__ import annotations
+
+import collections
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if run_sim dies, even by SIGKILL (no orphan processes)."""
+    import ctypes
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class NodeProcess:
+    """One node's process: its own process group, output to a log file and a tail buffer."""
+
+    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path):
+        self.name = name
+        self.tail: collections.deque[str] = collections.deque(maxlen=25)
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     text=True, bufsize=1, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+        self.lines_seen = threading.Event()
+        self.watchers: list = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
+            self.tail.append(line.rstrip())
+            for w in list(self.watchers):
+                w(line)
+        self._log.close()
+
+    def poll(self):
+        return self.proc.poll()
+
+    def memory_kib(self, field: str = "VmRSS") -> int:
+        """Resident memory of the node's process (VmRSS now, VmHWM its peak), KiB."""
+        try:
+            for line in open(f"/proc/{self.proc.pid}/status"):
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+        except OSError:
+            pass
+        return 0
+
+    def signal(self, sig) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def wait(self, timeout: float) -> bool:
+        try:
+            self.proc.wait(timeout=max(0.0, timeout))
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def finish_reading(self) -> None:
+        self._reader.join(timeout=2.0)
+
+
+def stop_all(nodes: dict) -> None:
+    """Stop in reverse start order: plant first, recorder last (it must see everything)."""
+    if "plant" in nodes:
+        p = nodes["plant"]
+        p.signal(signal.SIGINT)
+        p.wait(5.0)
+    time.sleep(0.3)  # the controllers answer the plant's final state
+    for name in ("inner_loop", "outer_loop"):
+        if name in nodes:
+            nodes[name].signal(signal.SIGINT)
+    for name in ("inner_loop", "outer_loop"):
+        if name in nodes:
+            nodes[name].wait(5.0)
+    if "recorder" in nodes:
+        nodes["recorder"].signal(signal.SIGINT)
+        nodes["recorder"].wait(15.0)
+    for node in nodes.values():  # no orphans, ever
+        if node.poll() is None:
+            node.signal(signal.SIGKILL)
+            node.wait(2.0)
+        node.finish_reading()
