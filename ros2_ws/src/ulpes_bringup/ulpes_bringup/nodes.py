@@ -35,3 +35,49 @@ def node_command(name: str, params_file: str | Path | None = None,
             args += ["--params-file", str(params_file)]
         args += extra
     return args
+
+
+#: run_sim's --composition choices. one-process: plant, outer and inner loop in one process on
+#: one executor (ulpes_bringup.composition); per-node: one process per node (NODES).
+COMPOSITIONS = ("one-process", "per-node")
+DEFAULT_COMPOSITION = "one-process"
+#: Name (and log file) of the one-process graph's process.
+GRAPH_PROCESS = "graph"
+#: Whether the recorder joins the one-process graph. Measured (README, Performance): in its own
+#: process it runs on the second core beside the lock-step loop; hosted, its callbacks and its
+#: writer thread share the loop's core and GIL.
+RECORDER_IN_GRAPH = False
+#: The nodes of the one-process graph (start order of ulpes_bringup.composition).
+GRAPH_NODES = ("outer_loop", "inner_loop", "plant")
+
+
+def graph_command(nodes, params_file: str | Path | None = None,
+                  ros_args: list[str] = ()) -> list[str]:
+    """argv that runs ``nodes`` in one process (ulpes_bringup.composition)."""
+    args = [sys.executable, "-m", "ulpes_bringup.composition", "--nodes", ",".join(nodes)]
+    extra = [a for a in ros_args if a != "--ros-args"]
+    if params_file or extra:
+        args.append("--ros-args")
+        if params_file:
+            args += ["--params-file", str(params_file)]
+        args += extra
+    return args
+
+
+def process_plan(composition: str, params_file, record: bool,
+                 recorder_in_graph: bool = RECORDER_IN_GRAPH) -> list[tuple[str, list[str]]]:
+    """[(process name, argv)] in start order: the recorder (when recording and not hosted)
+    first, the plant last (per-node) or the one-process graph last."""
+    if composition not in COMPOSITIONS:
+        raise ValueError(f"composition {composition!r}: one of {COMPOSITIONS}")
+    if composition == "per-node":
+        return [(n, node_command(n, params_file)) for n in NODE_ORDER
+                if record or n != "recorder"]
+    plan = []
+    hosted = list(GRAPH_NODES)
+    if record and recorder_in_graph:
+        hosted.insert(0, "recorder")
+    elif record:
+        plan.append(("recorder", node_command("recorder", params_file)))
+    plan.append((GRAPH_PROCESS, graph_command(hosted, params_file)))
+    return plan

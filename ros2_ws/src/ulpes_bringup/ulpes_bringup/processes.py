@@ -75,11 +75,16 @@ class NodeProcess:
 
 
 def stop_all(nodes: dict) -> None:
-    """Stop in reverse start order: plant first, recorder last (it must see everything)."""
+    """Stop in reverse start order: plant (or the one-process graph, ``graph``) first, recorder
+    last (it must see everything)."""
     if "plant" in nodes:
         p = nodes["plant"]
         p.signal(signal.SIGINT)
         p.wait(5.0)
+    if "graph" in nodes:  # it halts the plant, lets the controllers answer, closes a hosted bag
+        p = nodes["graph"]
+        p.signal(signal.SIGINT)
+        p.wait(20.0)
     time.sleep(0.3)  # the controllers answer the plant's final state
     for name in ("inner_loop", "outer_loop"):
         if name in nodes:

@@ -14,7 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-from ulpes_bringup.nodes import NODE_ORDER, node_command
+from ulpes_bringup.nodes import (COMPOSITIONS, DEFAULT_COMPOSITION, GRAPH_PROCESS,
+                                 RECORDER_IN_GRAPH, graph_command, process_plan)
 from ulpes_bringup.processes import NodeProcess, stop_all
 from ulpes_bringup.scenario import effective_parameters, scenario_path
 
@@ -85,6 +86,12 @@ def parse_args(argv=None):
     ap.add_argument("--domain", type=int, default=None,
                     help="ROS_DOMAIN_ID (default: a random private one in 70-101)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--composition", choices=COMPOSITIONS, default=DEFAULT_COMPOSITION,
+                    help="one-process: plant, outer and inner loop as nodes of one process on "
+                         "one executor (the recorder in its own process), ~5x faster; per-node: "
+                         "every node its own process (what you get starting the nodes by hand). "
+                         "Same topics, QoS, parameters and, for the same seed, the same bag. "
+                         f"Default: {DEFAULT_COMPOSITION}")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
     return ap.parse_args(argv)
@@ -137,9 +144,9 @@ def main(argv=None, repo: Path | None = None) -> int:
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
     try:
-        order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
-        for name in order:
-            nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
+        for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
+                                        RECORDER_IN_GRAPH):
+            nodes[name] = NodeProcess(name, argv_, env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
                                  or nodes["recorder"].poll() is not None,
@@ -160,8 +167,13 @@ def main(argv=None, repo: Path | None = None) -> int:
                     pass
             if "run finished" in line:
                 plant_summary["line"] = line.strip()
-        if "plant" in nodes:
-            nodes["plant"].watchers.append(watch_plant)
+            if "[FATAL]" in line and "failed_node" not in plant_summary:
+                found = _fatal_node(line)  # the one-process graph names the node that failed
+                if found:
+                    plant_summary["failed_node"] = found
+        main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
+        if main_process in nodes:
+            nodes[main_process].watchers.append(watch_plant)
 
         last_mem = 0.0
         while failure is None and not interrupted["value"]:
@@ -172,14 +184,19 @@ def main(argv=None, repo: Path | None = None) -> int:
                 for name, n in nodes.items():
                     memory["peak_node_kib"][name] = max(memory["peak_node_kib"].get(name, 0),
                                                         n.memory_kib("VmHWM"))
-            plant_code = nodes["plant"].poll() if "plant" in nodes else 0
-            dead = [n for n, p in nodes.items() if n != "plant" and p.poll() is not None]
+            plant_code = nodes[main_process].poll() if main_process in nodes else 0
+            dead = [n for n, p in nodes.items() if n != main_process and p.poll() is not None]
             if dead:
                 failure = (dead[0], f"exited with status {nodes[dead[0]].poll()} during the run")
                 break
             if plant_code is not None:
                 if plant_code != 0:
-                    failure = ("plant", f"exited with status {plant_code}")
+                    nodes[main_process].finish_reading()
+                    fatal = [f for f in map(_fatal_node, [ln for ln in nodes[main_process].tail
+                                                          if "[FATAL]" in ln]) if f]
+                    node, why = (plant_summary.get("failed_node") or (fatal[0] if fatal else None)
+                                 or (main_process, None))
+                    failure = (node, why or f"exited with status {plant_code}")
                 break
             time.sleep(0.1)
     finally:
@@ -193,17 +210,24 @@ def main(argv=None, repo: Path | None = None) -> int:
 
     if failure:
         name, why = failure
-        print(f"run_sim: node '{name}' {why}. Its last log lines ({nodes[name].log_path}):",
+        proc = nodes.get(name) or nodes[main_process]  # one-process: the node's host
+        print(f"run_sim: node '{name}' {why}. Its last log lines ({proc.log_path}):",
               file=sys.stderr)
-        for line in nodes[name].tail:
+        for line in proc.tail:
             print(f"    {line}", file=sys.stderr)
         status = 1
     if interrupted["value"]:
         status = 130
 
     bag = out / "bag"
+    if status == 0:
+        state = "ok"
+    elif status == 130:
+        state = "interrupted"
+    else:
+        state = f"failed: {failure[0]}: {failure[1]}" if failure else "failed"
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
-               "status": "ok" if status == 0 else ("interrupted" if status == 130 else "failed"),
+               "composition": args.composition, "status": state,
                "wall_time": round(wall, 2)}
     rtf = _parse_rtf(plant_summary.get("line", ""))
     if rtf is not None:
@@ -240,6 +264,22 @@ def _json_default(o):
     except ImportError:
         pass
     return str(o)
+
+
+def _fatal_node(line: str):
+    """(node, reason) from a FATAL log line of the one-process graph: the host's ``node 'X'
+    failed: ...`` or a node's own ``[FATAL] [time] [X]: ...`` (e.g. a bad parameter)."""
+    from ulpes_bringup.composition import FAILURE_MARK
+
+    text = line.split("[FATAL]", 1)[1]
+    mark = f" {FAILURE_MARK} "
+    if "node '" in text and mark in text:
+        name = text.split("node '", 1)[1].split("'", 1)[0]
+        return name, "raised " + text.split(mark, 1)[1].strip()
+    parts = text.split("]", 2)  # " [time", " [name", ": message"
+    if len(parts) == 3 and parts[1].strip().startswith("["):
+        return parts[1].strip()[1:], "stopped: " + parts[2].lstrip(": ").strip()
+    return None
 
 
 def _parse_rtf(line: str):
@@ -286,8 +326,13 @@ def _print_summary(summary: dict) -> None:
                            ("funnel_violations_after_settling", "funnel violations after T_d"),
                            ("cycle_durations", "cycle durations [s]"),
                            ("deadline_misses", "deadline misses"),
-                           ("rejected_commands", "rejected commands")):
-            val = summary.get(key, m.get(key))
+                           ("rejected_commands", "rejected commands"),
+                           ("late_steps", "real time: late steps"),
+                           ("stale_command_steps", "real time: stale-command steps"),
+                           ("command_age_max", "real time: max command age [steps]"),
+                           ("command_age_mean", "real time: mean command age [steps]"),
+                           ("no_command_steps", "real time: steps with no command")):
+            val = summary.get(key, m.get(key, (m.get("realtime") or {}).get(key)))
             if val is None:
                 continue
             if isinstance(val, list) and len(val) > 2:

@@ -12,13 +12,33 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from ulpes_common.paramspec import ParamSpec
+
+#: The ``executor`` parameter every node declares (one spec, shared).
+EXECUTOR_PARAM = ParamSpec(
+    "executor", "events", "rclpy executor of the node's process: events (rclpy's "
+    "EventsExecutor, ~3x less latency per message here) or single (SingleThreadedExecutor); in "
+    "the one-process graph the plant's value is the host's executor", choices=("events", "single"))
+
 _exit_code = {"value": 0}
+_shutdown_handler: list = [None]
 
 
 def request_shutdown(node, code: int = 0) -> None:
-    """Finish the spin of ``node``'s process with ``code`` (called from a callback)."""
+    """Finish the spin of ``node``'s process with ``code`` (called from a callback).
+
+    A process that hosts several nodes (ulpes_bringup.composition) installs its own handler with
+    :func:`set_shutdown_handler`: one node finishing must not end the others' spin at once."""
+    if _shutdown_handler[0] is not None:
+        _shutdown_handler[0](node, code)
+        return
     _exit_code["value"] = code
     node.context.try_shutdown()
+
+
+def set_shutdown_handler(handler: Callable[[object, int], None] | None) -> None:
+    """Route :func:`request_shutdown` to ``handler(node, code)`` (None: the default)."""
+    _shutdown_handler[0] = handler
 
 
 def make_executor(kind: str = "events"):

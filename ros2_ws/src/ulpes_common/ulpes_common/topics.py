@@ -47,6 +47,30 @@ def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def create_graph_publisher(node, msg_type, topic: str, qos=None):
+    """``node.create_publisher`` for a graph topic (QoS default :func:`graph_qos`), without
+    rclpy's default QoS-event handlers.
+
+    rclpy attaches incompatible-QoS/type handlers to every endpoint unless told otherwise; they
+    only log, and they sit on the rmw_fastrtps listener/executor lock path that has deadlocked at
+    1 kHz (ros2/rmw_fastrtps#890). Every node of the graph creates its endpoints here."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return node.create_publisher(
+        msg_type, topic, graph_qos() if qos is None else qos,
+        event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+
+def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, raw: bool = False):
+    """``node.create_subscription`` for a graph topic, without the default QoS-event handlers
+    (see :func:`create_graph_publisher`)."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    return node.create_subscription(
+        msg_type, topic, callback, graph_qos() if qos is None else qos,
+        event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=raw)
+
+
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds (the lock-step key; exact, no floats)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 
 from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount, StampInbox
-from ulpes_common.node_runtime import main_for
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail
 from ulpes_control.inner_loop import INNER_LOOP_PARAMS, InnerLoopController
@@ -22,7 +22,7 @@ NODE_PARAMS = (
     ParamSpec("startup.wait_for_publishers", (),
               "topics that must have a publisher before the first step is answered (run_sim "
               "names the assist reference, so step 0 never runs without it)"),
-    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    EXECUTOR_PARAM,
 )
 
 _ZERO = (0.0, 0.0)
@@ -40,15 +40,16 @@ class InnerLoopNode(Node):
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._started = not self._startup_topics
         qos = topics.graph_qos()
-        self._pub_command = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
-        self._pub_state = self.create_publisher(InnerLoopState, topics.INNER_STATE, qos)
+        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
+        self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE, qos)
         self._inbox = StampInbox(("exo", "patient", "reference"))
-        self.create_subscription(JointState, topics.EXO_JOINT_STATES,
-                                 lambda m: self._on_input("exo", m), qos)
-        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
-                                 lambda m: self._on_input("patient", m), qos)
-        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE,
-                                 lambda m: self._on_input("reference", m), qos)
+        sub(self, JointState, topics.EXO_JOINT_STATES,
+            lambda m: self._on_input("exo", m), qos)
+        sub(self, JointState, topics.PATIENT_JOINT_STATES,
+            lambda m: self._on_input("patient", m), qos)
+        sub(self, AssistReference, topics.ASSIST_REFERENCE,
+            lambda m: self._on_input("reference", m), qos)
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
         self._last_answered = -1

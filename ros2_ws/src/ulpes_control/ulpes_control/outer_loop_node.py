@@ -12,14 +12,14 @@ from sensor_msgs.msg import JointState
 
 from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount, StampInbox
-from ulpes_common.node_runtime import main_for
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
 
 NODE_PARAMS = (
-    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    EXECUTOR_PARAM,
 )
 
 
@@ -33,13 +33,14 @@ class OuterLoopNode(Node):
         except ValueError as exc:
             fail(self, exc)
         qos = topics.graph_qos()
-        self._pub_reference = self.create_publisher(AssistReference, topics.ASSIST_REFERENCE, qos)
-        self._pub_cycle = self.create_publisher(CycleReport, topics.CYCLE_REPORT, qos)
+        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
+        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
+        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
         self._inbox = StampInbox(("patient", "interaction"))
-        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
-                                 lambda m: self._on_input("patient", m), qos)
-        self.create_subscription(Interaction, topics.INTERACTION,
-                                 lambda m: self._on_input("interaction", m), qos)
+        sub(self, JointState, topics.PATIENT_JOINT_STATES,
+            lambda m: self._on_input("patient", m), qos)
+        sub(self, Interaction, topics.INTERACTION,
+            lambda m: self._on_input("interaction", m), qos)
         self._interaction_publishers = CachedCount(
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered

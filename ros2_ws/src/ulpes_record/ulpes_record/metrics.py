@@ -18,7 +18,8 @@ Definitions (stamps are the messages' header stamps, sim time):
 * ``funnel_violations_after_settling``: steps after T_d with InnerLoopState.funnel_violation;
   ``funnel_exits_after_settling``: steps after T_d with e outside (−funnel_lower, funnel_upper);
 * ``deadline_misses``, ``rejected_commands``, ``steps``, ``saturation``: the plant's last
-  /diagnostics status (``ulpes_sim: plant``);
+  /diagnostics status (``ulpes_sim: plant``); in real-time mode also ``realtime`` (see
+  :data:`REALTIME_KEYS`);
 * ``missing_steps``: per per-step topic, steps absent from the bag (late start or gaps): 0 when
   the recording is complete (see :func:`missing_steps`).
 """
@@ -46,6 +47,11 @@ TORQUE_LIMIT_PARAMETERS = (("plant", "exo.torque_limit"), ("plant", "actuator.to
 PLANT_STATUS = "plant"  # the plant's DiagnosticStatus is named "ulpes_sim: plant"
 _DIAG_KEYS = ("steps", "deadline_misses", "rejected_commands", "saturation_shoulder",
               "saturation_elbow")
+
+#: The plant's real-time-mode counters (plant_node): steps the pacer ran late, steps whose command
+#: answered an older state and by how many steps (max, mean), steps with no command.
+REALTIME_KEYS = ("late_steps", "stale_command_steps", "command_age_max", "command_age_mean",
+                 "no_command_steps")
 
 #: Left out of ``message_counts``: their counts depend on logging and discovery, not on the run.
 UNSTEADY_TOPICS = (graph.ROSOUT, "/parameter_events", "/ulpes/recorder/ready")
@@ -241,6 +247,8 @@ def compute_metrics(bag_path: str | Path | Bag) -> dict[str, Any]:
     diag = plant_diagnostics(bag)
     for key in ("steps", "deadline_misses", "rejected_commands"):
         m[key] = None if diag is None else diag.get(key)
+    if diag is not None and "late_steps" in diag:  # real-time mode: what pacing cost
+        m["realtime"] = {k: diag.get(k) for k in REALTIME_KEYS}
     m["saturation"] = (None if diag is None or "saturation_shoulder" not in diag
                        else [diag.get("saturation_shoulder"), diag.get("saturation_elbow")])
     # A recorder that fell behind loses messages silently (publishers keep the last 1000):

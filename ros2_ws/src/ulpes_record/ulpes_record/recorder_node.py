@@ -243,8 +243,8 @@ class Recorder(Node):
             rec.received += 1
             put((rec.key, data))
 
-        rec.subscription = self.create_subscription(rec.msg_class, rec.topic, on_message, qos,
-                                                    raw=True)
+        rec.subscription = graph.create_graph_subscription(self, rec.msg_class, rec.topic,
+                                                           on_message, qos, raw=True)
 
     def _register(self, rec: _Recording) -> None:
         """First message of a topic: write its channel with the publishers' offered QoS."""
@@ -301,7 +301,8 @@ class Recorder(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._ready_publisher = self.create_publisher(Empty, self._params["ready.topic"], qos)
+        self._ready_publisher = graph.create_graph_publisher(self, Empty,
+                                                             self._params["ready.topic"], qos)
         self._ready_publisher.publish(Empty())
         self._ready_timer.cancel()
         self.get_logger().info(f"ready: every publisher of {len(self._params['ready.wait_for_topics'])} "

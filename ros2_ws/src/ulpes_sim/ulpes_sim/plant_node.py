@@ -8,8 +8,15 @@ It owns time. Lock-step mode (default), step k:
 A command missing after ``command_timeout`` wall seconds is a deadline miss: the safe command
 (zero motor torque) is applied, the miss counted and logged. A bad command (NaN/Inf, wrong size)
 for the pending step is rejected, counted, and the safe command used; one whose stamp answers no
-pending step is rejected and counted. Real-time mode steps on a wall-clock timer with the latest
-command instead of waiting.
+pending step is rejected and counted.
+
+Real-time mode steps on a wall-clock timer (step k due at t_start + k·Δ wall) with the latest
+command and reference, however old, instead of waiting. What that costs is counted, in the log's
+final line and on /diagnostics: ``late_steps`` (a step that began more than Δ after it was due;
+the pacer catches up by running due steps back to back, at most ``_MAX_CATCH_UP`` per tick, and
+slips its schedule beyond that), ``stale_command_steps`` (the applied command answered an older
+state than the step's) with ``command_age_max`` / ``command_age_mean`` (how many steps older,
+over the steps that had a command), and ``no_command_steps`` (no command yet: the safe command).
 
 Joint-state ``effort`` at stamp t_k is the torque applied over [t_{k-1}, t_k] (motor torque τ_m
 for the exoskeleton, muscle torque τ_p for the patient): what the time-delay estimator needs.
@@ -27,7 +34,7 @@ from sensor_msgs.msg import JointState
 
 from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount
-from ulpes_common.node_runtime import main_for, request_shutdown
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, request_shutdown
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
@@ -53,10 +60,11 @@ NODE_PARAMS = (
     ParamSpec("gui", False, "open the pybullet GUI window"),
     ParamSpec("diagnostics_period", 1.0, "sim time between /diagnostics summaries", "s",
               low=0.0, low_open=True),
-    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    EXECUTOR_PARAM,
 )
 
 _WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling
+_MAX_CATCH_UP = 5  # real-time mode: due steps run back to back per pacer tick, at most
 
 
 class PlantNode(Node):
@@ -80,25 +88,33 @@ class PlantNode(Node):
         self._diag_every = max(1, int(round(p["diagnostics_period"] / self.plant.dt)))
 
         qos = topics.graph_qos()
-        self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos)
-        self._pub_exo = self.create_publisher(JointState, topics.EXO_JOINT_STATES, qos)
-        self._pub_patient = self.create_publisher(JointState, topics.PATIENT_JOINT_STATES, qos)
-        self._pub_interaction = self.create_publisher(Interaction, topics.INTERACTION, qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos)
-        self.create_subscription(JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
-        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
+        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
+        self._pub_clock = pub(self, ClockMsg, topics.CLOCK, qos)
+        self._pub_exo = pub(self, JointState, topics.EXO_JOINT_STATES, qos)
+        self._pub_patient = pub(self, JointState, topics.PATIENT_JOINT_STATES, qos)
+        self._pub_interaction = pub(self, Interaction, topics.INTERACTION, qos)
+        self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS, qos)
+        sub(self, JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
+        sub(self, AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
 
         self._step = 0
         self._command = None       # effort answering the pending step
         self._reference = None     # AssistReference answering the pending step
-        self._latest_command = None  # real-time mode
+        self._latest_command = None  # real-time mode: (stamp ns, effort) of the newest answer
+        self._latest_reference = None  # real-time mode
         self._deadline = math.inf
         self._running = False
         self._finished = False
-        self.counters = {"steps": 0, "deadline_misses": 0, "rejected_commands": 0,
-                         "late_commands": 0}
+        self.counters = {"steps": 0, "deadline_misses": 0, "rejected_commands": 0}
+        if self._mode == "realtime":
+            self.counters.update(late_steps=0, stale_command_steps=0, no_command_steps=0,
+                                 command_age_max=0, command_age_mean=0.0)
+            self._age_sum = 0
+            self._commanded_steps = 0
+            self._latest_stamp = -1
+            self._t_due = None  # wall time the next step is due
         self._t_start_wall = time.monotonic()
         self._t_run_wall = None
 
@@ -211,9 +227,9 @@ class PlantNode(Node):
         stamp = topics.stamp_to_ns(msg.header.stamp)
         effort = msg.effort
         if self._mode == "realtime":
-            if stamp != self._stamp_ns():
-                self.counters["late_commands"] += 1
-            self._latest_command = effort
+            if stamp >= self._latest_stamp:  # the newest answer wins, whatever order they come
+                self._latest_stamp = stamp
+                self._latest_command = (stamp, effort)
             return
         if stamp != self._stamp_ns():
             self.counters["rejected_commands"] += 1
@@ -231,6 +247,11 @@ class PlantNode(Node):
         self._try_advance()
 
     def _on_reference(self, msg: AssistReference) -> None:
+        if self._mode == "realtime":  # the latest reference, as for the command
+            if self._running and (self._latest_reference is None or topics.stamp_to_ns(
+                    msg.header.stamp) >= topics.stamp_to_ns(self._latest_reference.header.stamp)):
+                self._latest_reference = msg
+            return
         if self._running and topics.stamp_to_ns(msg.header.stamp) == self._stamp_ns():
             self._reference = msg
             self._try_advance()
@@ -275,16 +296,48 @@ class PlantNode(Node):
     def _on_pace(self) -> None:
         if not self._running or self._finished:
             return
-        cmd = self._latest_command
-        if cmd is not None and (len(cmd) != 2 or not all(math.isfinite(v) for v in cmd)):
+        now = time.monotonic()
+        if self._t_due is None:  # step 0 was published at start-up: step 1 is due Δ later
+            self._t_due = (self._t_run_wall or now) + self.plant.dt
+        for _ in range(_MAX_CATCH_UP):
+            if self._finished or now < self._t_due:
+                return
+            if now - self._t_due > self.plant.dt:
+                self.counters["late_steps"] += 1
+            self._t_due += self.plant.dt
+            self._pace_one()
+            now = time.monotonic()
+        if now - self._t_due > self.plant.dt:  # still behind: slip the schedule, do not race
+            self._t_due = now
+
+    def _pace_one(self) -> None:
+        """One real-time step with the newest command and reference, whatever their age."""
+        self._reference = self._latest_reference
+        latest = self._latest_command
+        c = self.counters
+        if latest is None:
+            c["no_command_steps"] += 1
+            self._advance(None)
+            return
+        stamp, cmd = latest
+        age = max(0, (self._stamp_ns() - stamp) // self._dt_ns)
+        c["stale_command_steps"] += age > 0
+        c["command_age_max"] = max(c["command_age_max"], age)
+        self._age_sum += age
+        self._commanded_steps += 1
+        c["command_age_mean"] = round(self._age_sum / self._commanded_steps, 3)
+        if len(cmd) != 2 or not all(math.isfinite(v) for v in cmd):
             self._reject(f"step {self._step}: effort {list(cmd)} must be 2 finite values")
-            cmd = None
-        self._advance(None if cmd is None else (float(cmd[0]), float(cmd[1])))
+            self._advance(None)
+            return
+        self._advance((float(cmd[0]), float(cmd[1])))
 
     # ----- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name="ulpes_sim: plant", hardware_id="pybullet")
-        misses = self.counters["deadline_misses"] + self.counters["rejected_commands"]
+        c = self.counters
+        misses = c["deadline_misses"] + c["rejected_commands"] + c.get("late_steps", 0) \
+            + c.get("stale_command_steps", 0) + c.get("no_command_steps", 0)
         status.level = DiagnosticStatus.OK if misses == 0 else DiagnosticStatus.WARN
         status.message = "lock-step" if self._mode == "lockstep" else "real-time"
         values = dict(self.counters)
@@ -298,6 +351,16 @@ class PlantNode(Node):
         # One line per simulated second: run_sim's progress bar reads it.
         self.get_logger().info(f"sim_time={self._step * self.plant.dt:.3f} " + " ".join(
             f"{k}={v}" for k, v in self.counters.items()))
+
+    def halt(self) -> None:
+        """Stop stepping now (a host's stop request); the state of the pending step stays the
+        last one published."""
+        if not self._finished:
+            if self._running:
+                self.get_logger().info(f"interrupted at step {self._step} "
+                                       f"(t = {self._step * self.plant.dt:.3f} s)")
+            self._finished = True
+            self._running = False
 
     def on_shutdown(self) -> None:
         if not self._finished and self._running:

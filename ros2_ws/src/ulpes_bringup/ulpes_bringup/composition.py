@@ -1,0 +1,217 @@
+"""The one-process graph: several of the graph's nodes in one process, on one executor.
+
+What a ROS 2 component container does, for rclpy (which has none): the same node classes as the
+per-node graph (``PlantNode``, ``OuterLoopNode``, ``InnerLoopNode``, optionally ``Recorder``),
+the same topics, QoS and parameters, created in one context and spun by one executor. Messages
+still go through the middleware (rclpy has no intra-process transport), but a step's eight
+messages never leave the process and no step waits for the operating system to wake another one.
+
+    python -m ulpes_bringup.composition [--nodes outer_loop,inner_loop,plant]
+                                        [--ros-args --params-file params.yaml]
+
+run_sim starts it for ``--composition one-process``. Guarantees, as in the per-node graph:
+
+* the run ends when the plant's duration is reached; the controllers then get a short wall-time
+  window to answer the plant's final state (the per-node graph's stop order does the same);
+* SIGINT/SIGTERM stop the plant's stepping, let the others answer what is in flight, close a
+  hosted recorder's bag and exit 0;
+* a callback that raises ends the run: the host logs ``node '<name>' failed: <error>`` (the
+  node found from the traceback), stops the other nodes cleanly and exits with status 1;
+* a bad parameter stops the host at start with the node's own message, exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import signal
+import sys
+import time
+import traceback
+
+#: node name -> "module:class" of the node classes the host can create (also the start order).
+NODE_CLASSES = {
+    "recorder": "ulpes_record.recorder_node:Recorder",
+    "outer_loop": "ulpes_control.outer_loop_node:OuterLoopNode",
+    "inner_loop": "ulpes_control.inner_loop_node:InnerLoopNode",
+    "plant": "ulpes_sim.plant_node:PlantNode",
+}
+DEFAULT_NODES = ("outer_loop", "inner_loop", "plant")
+
+#: Wall time the other nodes get to answer the plant's last state once it has finished.
+FINAL_ANSWER_WINDOW = 0.3
+EXIT_NODE_FAILED = 1
+#: What the host logs when a node raised; run_sim reads the node's name from it.
+FAILURE_MARK = "failed:"
+
+
+def node_class(name: str):
+    module, cls = NODE_CLASSES[name].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def failing_node(tb, nodes: dict) -> str | None:
+    """Name of the hosted node whose method is on the traceback ``tb`` (innermost wins)."""
+    by_id = {id(n): name for name, n in nodes.items()}
+    found = None
+    while tb is not None:
+        owner = tb.tb_frame.f_locals.get("self")
+        if owner is not None and id(owner) in by_id:
+            found = by_id[id(owner)]
+        tb = tb.tb_next
+    return found
+
+
+class Host:
+    """Creates the nodes in one context, spins them on one executor, shuts them down in order."""
+
+    def __init__(self, names, args=None):
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from ulpes_common import node_runtime
+
+        self._rclpy, self._runtime = rclpy, node_runtime
+        self.names = [n for n in NODE_CLASSES if n in names]
+        # Our own signal handling (as the recorder's): rclpy's would shut the context down at
+        # once, before the controllers answered the last state and the bag was closed.
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        self.logger = rclpy.logging.get_logger("graph")
+        self.nodes: dict = {}
+        self.exit_code = 0
+        self._finished = False   # a node asked to end the run (request_shutdown)
+        self._stop_signal = None
+        from rclpy.task import Future
+        self._done = Future()
+        node_runtime.set_shutdown_handler(self._on_request_shutdown)
+
+    def _on_request_shutdown(self, node, code: int) -> None:
+        self._finished = True
+        if not self._done.done():
+            self._done.set_result(code)
+        if code and not self.exit_code:
+            self.exit_code = code
+
+    def _on_signal(self, signum, _frame) -> None:
+        if self._stop_signal is not None:  # a second signal: stop waiting for anything
+            raise KeyboardInterrupt
+        self._stop_signal = signum
+        if not self._done.done():
+            self._done.set_result(signum)
+
+    def create(self) -> None:
+        for name in self.names:
+            try:
+                self.nodes[name] = node_class(name)()
+            except SystemExit:  # a bad parameter: the node logged it, naming itself
+                raise
+            except Exception as exc:
+                self.logger.fatal(f"node '{name}' {FAILURE_MARK} could not be created: "
+                                  f"{type(exc).__name__}: {exc}")
+                raise SystemExit(EXIT_NODE_FAILED) from None
+
+    def run(self) -> int:
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self.create()
+            from ulpes_common.node_runtime import make_executor
+
+            plant = self.nodes.get("plant")
+            executor = make_executor(getattr(plant, "executor_kind", "events"))
+            for node in self.nodes.values():
+                executor.add_node(node)
+            self._spin(executor)
+            self._stop(executor)
+        except SystemExit as exc:
+            self.exit_code = exc.code if isinstance(exc.code, int) else EXIT_NODE_FAILED
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self._close()
+            for s, h in old.items():
+                signal.signal(s, h)
+        return self.exit_code
+
+    def _spin(self, executor) -> None:
+        # spin_once with a timeout: returns to Python at least every 0.1 s so that a signal
+        # (flag set by our handler) or the plant's end is seen.
+        import os
+        mode = os.environ.get("ULPES_SPIN", "once")
+        while not self._finished and self._stop_signal is None:
+            try:
+                if mode == "once":
+                    executor.spin_once(timeout_sec=0.1)
+                elif mode == "future":
+                    executor.spin_until_future_complete(self._done, timeout_sec=0.1)
+                else:
+                    executor.spin()
+            except Exception as exc:
+                self._fail(exc)
+                return
+
+    def _fail(self, exc: BaseException) -> None:
+        name = failing_node(exc.__traceback__, self.nodes) or "graph"
+        self.logger.fatal(f"node '{name}' {FAILURE_MARK} {type(exc).__name__}: {exc}\n"
+                          + "".join(traceback.format_exception(exc)).rstrip())
+        self.exit_code = EXIT_NODE_FAILED
+        self._finished = True
+
+    def _stop(self, executor) -> None:
+        """End of the run: no new steps, the others answer what is in flight, bag closed."""
+        plant = self.nodes.get("plant")
+        if plant is not None and self._stop_signal is not None:
+            plant.halt()
+            self.logger.info("stop requested: plant halted")
+        deadline = time.monotonic() + FINAL_ANSWER_WINDOW
+        while time.monotonic() < deadline:
+            try:
+                executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+            except Exception as exc:  # failing while answering the last state: still report it
+                self._fail(exc)
+                break
+        recorder = self.nodes.get("recorder")
+        if recorder is not None:
+            from ulpes_record.recorder_node import _spin_until_quiet
+            try:
+                _spin_until_quiet(executor, recorder)
+            except Exception as exc:
+                self._fail(exc)
+
+    def _close(self) -> None:
+        recorder = self.nodes.get("recorder")
+        if recorder is not None:
+            recorder.finish()
+        for node in reversed(list(self.nodes.values())):
+            on_exit = getattr(node, "on_shutdown", None)
+            if on_exit is not None:
+                try:
+                    on_exit()
+                except Exception as exc:
+                    self.logger.error(f"{node.get_name()}: on_shutdown: {exc}")
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        self._runtime.set_shutdown_handler(None)
+        self._rclpy.try_shutdown()
+
+
+def main(argv=None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    ap = argparse.ArgumentParser(prog="ulpes_bringup.composition",
+                                 description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--nodes", default=",".join(DEFAULT_NODES),
+                    help="comma-separated nodes to host, of: " + ", ".join(NODE_CLASSES))
+    args = ap.parse_args(argv)
+    names = [n.strip() for n in args.nodes.split(",") if n.strip()]
+    unknown = [n for n in names if n not in NODE_CLASSES]
+    if unknown or not names:
+        ap.error(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
+    sys.exit(Host(names, [sys.argv[0]] + ros_args).run())
+
+
+if __name__ == "__main__":
+    main()
