@@ -132,18 +132,12 @@ class Host:
         return self.exit_code
 
     def _spin(self, executor) -> None:
-        # spin_once with a timeout: returns to Python at least every 0.1 s so that a signal
-        # (flag set by our handler) or the plant's end is seen.
-        import os
-        mode = os.environ.get("ULPES_SPIN", "once")
+        # Not executor.spin(): rclpy 7.1.6's EventsExecutor.spin() never ran the plant's first
+        # (steady-clock) timer here, with or without the default QoS-event handlers. With a
+        # timeout it returns at least every 0.1 s, so a signal or the run's end is seen.
         while not self._finished and self._stop_signal is None:
             try:
-                if mode == "once":
-                    executor.spin_once(timeout_sec=0.1)
-                elif mode == "future":
-                    executor.spin_until_future_complete(self._done, timeout_sec=0.1)
-                else:
-                    executor.spin()
+                executor.spin_until_future_complete(self._done, timeout_sec=0.1)
             except Exception as exc:
                 self._fail(exc)
                 return

@@ -158,16 +158,17 @@ class CycleSummary:
 @dataclass(slots=True)
 class AssistCommand:
     """One step's outer-loop output; fields match ulpes_msgs/AssistReference, plus
-    ``cycle_report`` (a CycleSummary when the previous cycle ended at this step, else None)."""
+    ``cycle_report`` (a CycleSummary when the previous cycle ended at this step, else None).
+    Per-joint and endpoint fields are tuples of two floats."""
 
     cycle: int
     cycle_duration: float
     cycle_time: float
-    endpoint_desired: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    assist_torque: np.ndarray
+    endpoint_desired: tuple
+    position: tuple
+    velocity: tuple
+    acceleration: tuple
+    assist_torque: tuple
     cycle_report: Optional[CycleSummary] = None
 
 
@@ -298,9 +299,10 @@ class OuterLoopController:
 
         (qd0, qd1), (vd0, vd1) = desired.position, desired.velocity
         ka, ba = self._ka, self._ba
-        tau = np.array((ka[0] * (qd0 - qp0) + ba[0] * (vd0 - vp0),
-                        ka[1] * (qd1 - qp1) + ba[1] * (vd1 - vp1)))
+        tau = (ka[0] * (qd0 - qp0) + ba[0] * (vd0 - vp0),
+               ka[1] * (qd1 - qp1) + ba[1] * (vd1 - vp1))
+        # Tuples of floats, not numpy arrays: at two elements numpy's construction alone costs
+        # more than this whole update (the per-step path).
         return AssistCommand(self.cycle, self.cycle_duration, time - self.cycle_start,
-                             np.array(desired.endpoint), np.array(desired.position),
-                             np.array(desired.velocity), np.array(desired.acceleration), tau,
-                             report)
+                             desired.endpoint, desired.position, desired.velocity,
+                             desired.acceleration, tau, report)

@@ -12,10 +12,12 @@ with the muscle model (3.3) τ_p = k_m(K_p(θ_d − θ_p) + B_p(θ̇_d − θ̇_
 Choices where the paper is silent (doc/plant.md has the full list):
 
 * **Reflected actuator inertia J_r** (PARAMETERS.md): pybullet has no joint armature. Each
-  substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with pybullet's own M
-  (``calculateMassMatrix``) and bias h = Cθ̇ + G (``calculateInverseDynamics`` at θ̈ = 0), and
-  applies τ − J_r θ̈_e. pybullet then computes exactly that θ̈_e, because
-  M θ̈_e + h = τ − J_r θ̈_e. Two cheap calls (~1 µs each), no approximation.
+  substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with the exo's M and bias
+  h = Cθ̇ + G in closed form (``arm_model``, the same rigid-body model pybullet builds from the
+  URDF: they agree to 1e-13, see the tests), and applies τ − J_r θ̈_e. pybullet then computes
+  exactly that θ̈_e, because M θ̈_e + h = τ − J_r θ̈_e. No approximation; plain floats cost
+  ~1 µs per substep where pybullet's ``calculateMassMatrix`` + ``calculateInverseDynamics``
+  cost ~4 µs (doc/plant.md, Performance).
 * **Substeps**: the strap and muscle torques are explicit (computed from the state at the start
   of each substep), so the stiff strap (B_s = 20, K_s = 200 on a forearm of ~0.03 kg·m²) limits
   the physics step. At Δ = 1 ms the semi-implicit Euler map is unstable at k_m = 1 (spectral
@@ -429,6 +431,12 @@ class Plant:
         # Cached for the step (it runs 1000× per sim second).
         self._armature = self.exo_arm.armature
         self._use_armature = self._armature != (0.0, 0.0)
+        # Closed-form M_e(θ) = [[m11 + 2a cos θ2, m22 + a cos θ2], [., m22]] (arm_model), without
+        # J_r; and whether G_e is nonzero (gravity in the arm plane).
+        u, f = self.exo_arm.upper, self.exo_arm.fore
+        m22 = f.inertia + f.mass * f.com * f.com
+        self._exo_inertia = (u.inertia_about_joint() + m22 + f.mass * u.length * u.length, m22,
+                             f.mass * u.length * f.com)
 
     def _load_arm(self, name: str, arm: ArmParams, rgba: str | None, z_visual: float) -> int:
         c = self.client
@@ -545,8 +553,10 @@ class Plant:
         schedule, tremor = cfg.capability, cfg.tremor
         set_torques, step, get_states = (p.setJointMotorControlArray, p.stepSimulation,
                                          p.getJointStates)
-        mass_matrix, inverse_dynamics = p.calculateMassMatrix, p.calculateInverseDynamics
-        torque_mode, joints, zero = p.TORQUE_CONTROL, [0, 1], [0.0, 0.0]
+        m11c, m22c, ac = self._exo_inertia
+        gravity = self.config.gravity_in_plane
+        exo_arm, cos, sin = self.exo_arm, math.cos, math.sin
+        torque_mode, joints = p.TORQUE_CONTROL, [0, 1]
         speed_limit = self._speed_limit
 
         t0, dts = self._time, self._dt_sub
@@ -571,15 +581,22 @@ class Plant:
             e1, e2 = m1 - s1, m2 - s2
             if armature:
                 # (M + J_r)θ̈ = τ − h  ⇒ apply τ − J_r θ̈, which pybullet turns into that θ̈.
-                qel = [qe[0], qe[1]]
-                (a11, a12), (a21, a22) = mass_matrix(exo, qel, physicsClientId=c)
-                h1, h2 = inverse_dynamics(exo, qel, [ve[0], ve[1]], zero, physicsClientId=c)
-                a11 += j1
-                a22 += j2
+                # M and h = Cθ̇ + G of arm_model, inlined (Eq. 2.2).
+                cos2, sin2 = cos(qe[1]), sin(qe[1])
+                a12 = m22c + ac * cos2
+                a11 = m11c + 2.0 * ac * cos2 + j1
+                a22 = m22c + j2
+                w1, w2 = ve[0], ve[1]
+                h1 = -ac * sin2 * (2.0 * w1 * w2 + w2 * w2)
+                h2 = ac * sin2 * w1 * w1
+                if gravity:
+                    g1, g2 = arm_model.gravity_vector(exo_arm, qe, gravity)
+                    h1 += g1
+                    h2 += g2
                 b1, b2 = e1 - h1, e2 - h2
-                det = a11 * a22 - a12 * a21
+                det = a11 * a22 - a12 * a12
                 e1 -= j1 * (a22 * b1 - a12 * b2) / det
-                e2 -= j2 * (a11 * b2 - a21 * b1) / det
+                e2 -= j2 * (a11 * b2 - a12 * b1) / det
             set_torques(exo, joints, torque_mode, forces=[e1, e2], physicsClientId=c)
             set_torques(pat, joints, torque_mode, forces=[p1 + s1 + r1, p2 + s2 + r2],
                         physicsClientId=c)

@@ -1,0 +1,204 @@
+"""bench_graph: the same Case-1 window in a direct loop (the floor), the one-process graph and the
+per-node graph, each graph with and without recording; one table.
+
+The direct loop calls the plant model, the outer-loop controller and the inner-loop controller in
+the order and with the values the nodes exchange (the same scenario parameters and seed), with no
+middleware: what the graph would cost if messages were free. The graphs are run by run_sim
+(``--no-plots --quiet``); their wall time is the plant's, from step 0 to the last step (process
+start-up excluded), their memory run_sim's peak of the graph's summed resident memory. The
+direct loop's memory is its process's peak resident memory.
+
+Timings depend on the machine and its load: this is a benchmark, never a test.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+MODES = ("direct", "one-process", "per-node")
+COLUMNS = ("mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", "peak_rss_mib")
+
+
+def scenario_parameters(scenario_file: Path, law: str = "uptac") -> dict:
+    """{node: {param: value}} of a scenario file for the direct loop (as run_sim would set it)."""
+    import yaml
+
+    doc = yaml.safe_load(Path(scenario_file).read_text()) or {}
+    common = (doc.get("/**") or {}).get("ros__parameters") or {}
+    out = {}
+    for node in ("plant", "outer_loop", "inner_loop"):
+        section = dict(common)
+        section.update((doc.get(node) or {}).get("ros__parameters") or {})
+        out[node] = section
+    out["inner_loop"]["law"] = law
+    return out
+
+
+def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dict:
+    """Run the window with no middleware; {'wall_s', 'steps', 'peak_rss_mib', 'final'}."""
+    from ulpes_control.inner_loop import INNER_LOOP_PARAMS, InnerLoopController
+    from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
+    from ulpes_sim.plant_model import PLANT_PARAMS, Plant
+
+    p = scenario_parameters(scenario_file, law)
+
+    def pick(section, specs):
+        names = {s.name for s in specs}
+        return {k: v for k, v in p[section].items() if k in names}
+
+    plant = Plant(pick("plant", PLANT_PARAMS), seed=int(p["plant"].get("seed", 0)))
+    outer = OuterLoopController(pick("outer_loop", OUTER_LOOP_PARAMS))
+    inner = InnerLoopController(pick("inner_loop", INNER_LOOP_PARAMS))
+    dt_ns = int(round(plant.dt * 1e9))
+    steps = int(round(duration / plant.dt))
+    applied_motor = (0.0, 0.0)
+    previous = None
+    measure, step = plant.measure, plant.apply_and_step
+    t0 = time.perf_counter()
+    for k in range(steps):
+        t = (k * dt_ns) * 1e-9  # the nodes' time: the stamp's integer ns, in s
+        m = measure()
+        if previous is not None:  # the outer loop gets step k-1's interaction before step k
+            outer.record_interaction(previous.assist_torque, previous.muscle_torque)
+        ref = outer.update(t, m.patient_position, m.patient_velocity)
+        out = inner.update(t, m.exo_position, m.exo_velocity, applied_motor, m.patient_position,
+                           m.patient_velocity, ref.assist_torque)
+        previous = step(out.torque_saturated, tuple(ref.position), tuple(ref.velocity))
+        applied_motor = previous.motor_torque
+    wall = time.perf_counter() - t0
+    final = plant.measure()
+    plant.close()
+    return {"wall_s": wall, "steps": steps,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "final": {"exo_position": list(final.exo_position),
+                      "patient_position": list(final.patient_position)}}
+
+
+def graph_run(repo: Path, composition: str, record: bool, duration: float, out: Path,
+              domain: int | None, scenario: str = "case1", law: str = "uptac") -> dict:
+    """One run_sim run; {'wall_s', 'peak_rss_mib', 'status'} from its summary."""
+    cmd = [sys.executable, str(repo / "scripts" / "run_sim.py"), "--scenario", scenario,
+           "--law", law, "--duration", f"{duration:g}", "--composition", composition,
+           "--out", str(out), "--quiet", "--no-plots"]
+    if not record:
+        cmd.append("--no-record")
+    if domain is not None:
+        cmd += ["--domain", str(domain)]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    summary_file = out / "summary.json"
+    if res.returncode != 0 or not summary_file.is_file():
+        raise RuntimeError(f"bench_graph: run_sim --composition {composition} "
+                           f"{'' if record else '--no-record '}failed (status {res.returncode}):\n"
+                           + (res.stdout + res.stderr)[-3000:])
+    summary = json.loads(summary_file.read_text())
+    rtf = summary.get("real_time_factor")
+    if not rtf:
+        raise RuntimeError(f"bench_graph: no real-time factor in {summary_file}")
+    return {"wall_s": duration / rtf, "peak_rss_mib": summary.get("peak_graph_memory_mib"),
+            "status": summary.get("status")}
+
+
+def row(mode: str, record: bool, wall_s: float, duration: float, steps: int,
+        floor_us: float | None, peak_rss_mib) -> dict:
+    us = wall_s / steps * 1e6
+    return {"mode": mode, "record": record, "wall_s": round(wall_s, 3),
+            "rtf": round(duration / wall_s, 3), "us_per_step": round(us, 1),
+            "ratio_to_direct": round(us / floor_us, 2) if floor_us else None,
+            "peak_rss_mib": None if peak_rss_mib is None else round(float(peak_rss_mib), 1)}
+
+
+def format_table(rows: list[dict]) -> str:
+    head = f"{'mode':12s} {'record':6s} {'wall [s]':>9s} {'RTF':>7s} {'µs/step':>9s} " \
+           f"{'× direct':>9s} {'peak RSS [MiB]':>15s}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ratio = "-" if r["ratio_to_direct"] is None else f"{r['ratio_to_direct']:.2f}"
+        rss = "-" if r["peak_rss_mib"] is None else f"{r['peak_rss_mib']:.0f}"
+        lines.append(f"{r['mode']:12s} {'yes' if r['record'] else 'no':6s} {r['wall_s']:9.2f} "
+                     f"{r['rtf']:7.2f} {r['us_per_step']:9.1f} {ratio:>9s} {rss:>15s}")
+    return "\n".join(lines)
+
+
+def load_line() -> str:
+    try:
+        one, five, fifteen = open("/proc/loadavg").read().split()[:3]
+        return f"load average {one}, {five}, {fifteen} on {os.cpu_count()} cores"
+    except OSError:
+        return f"{os.cpu_count()} cores"
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        prog="bench_graph.py", description="Case 1 (UPTAC) in a direct loop with no middleware "
+        "(the floor), the one-process graph and the per-node graph, with and without "
+        "recording; prints wall time, real-time factor, µs per step, ratio to the floor and "
+        "peak memory.")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
+    ap.add_argument("--json", type=Path, default=None, help="also write the table to this file")
+    ap.add_argument("--modes", default=",".join(MODES),
+                    help="comma-separated subset of " + ", ".join(MODES) + " (default: all)")
+    ap.add_argument("--domain", type=int, default=None,
+                    help="ROS_DOMAIN_ID of the graph runs (default: run_sim's)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder for the graph runs (default: a temporary one, removed)")
+    ap.add_argument("--direct-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--scenario-file", type=Path, default=None, help=argparse.SUPPRESS)
+    return ap.parse_args(argv)
+
+
+def main(argv=None, repo: Path | None = None) -> int:
+    repo = Path(repo or Path.cwd())
+    args = parse_args(argv)
+    scenario_file = args.scenario_file or repo / "scenarios" / "case1.yaml"
+    if args.direct_only:  # the child process of the direct row: its own memory, nothing else
+        print(json.dumps(direct_loop(scenario_file, args.duration)))
+        return 0
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        raise SystemExit(f"bench_graph: unknown mode(s) {bad}; known: {', '.join(MODES)}")
+    print(f"bench_graph: Case 1, UPTAC, {args.duration:g} s sim; {load_line()}", flush=True)
+    rows: list[dict] = []
+    floor_us = None
+    steps = int(round(args.duration / 0.001))
+    if "direct" in modes:
+        res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
+                              "--duration", f"{args.duration:g}", "--scenario-file", str(scenario_file)],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            raise SystemExit(f"bench_graph: the direct loop failed:\n{res.stderr[-3000:]}")
+        d = json.loads(res.stdout.strip().splitlines()[-1])
+        steps = d["steps"]
+        floor_us = d["wall_s"] / steps * 1e6
+        rows.append(row("direct", False, d["wall_s"], args.duration, steps, floor_us,
+                        d["peak_rss_mib"]))
+        print(format_table(rows).splitlines()[-1], flush=True)
+    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
+        base = args.out or Path(tmp)
+        for mode in ("one-process", "per-node"):
+            if mode not in modes:
+                continue
+            for record in (False, True):
+                out = base / f"{mode}-{'record' if record else 'norecord'}-{time.time_ns()}"
+                g = graph_run(repo, mode, record, args.duration, out, args.domain)
+                rows.append(row(mode, record, g["wall_s"], args.duration, steps, floor_us,
+                                g["peak_rss_mib"]))
+                print(format_table(rows).splitlines()[-1], flush=True)
+    print()
+    print(format_table(rows))
+    print(f"({load_line()} at the end)")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
