@@ -10,7 +10,7 @@ from __future__ import annotations
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics
+from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
@@ -44,12 +44,13 @@ class InnerLoopNode(Node):
         self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND, qos)
         self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE, qos)
         self._inbox = StampInbox(("exo", "patient", "reference"))
-        sub(self, JointState, topics.EXO_JOINT_STATES,
-            lambda m: self._on_input("exo", m), qos)
-        sub(self, JointState, topics.PATIENT_JOINT_STATES,
-            lambda m: self._on_input("patient", m), qos)
-        sub(self, AssistReference, topics.ASSIST_REFERENCE,
-            lambda m: self._on_input("reference", m), qos)
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
+        for name, msg_type, topic, decode in (
+                ("exo", JointState, topics.EXO_JOINT_STATES, wire.joint_state),
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
+                ("reference", AssistReference, topics.ASSIST_REFERENCE, wire.assist_reference)):
+            sub(self, msg_type, topic, wire.raw_callback(
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)), qos, raw=True)
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
         self._last_answered = -1
@@ -59,7 +60,7 @@ class InnerLoopNode(Node):
         self.get_logger().info(f"inner loop ready: law = {p['law']}")
 
     def _on_input(self, name: str, msg) -> None:
-        stamp = topics.stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         if stamp <= self._last_answered:
             return
         self._inbox.put(name, stamp, msg)
@@ -83,11 +84,11 @@ class InnerLoopNode(Node):
             stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
             patient.velocity, ref.assist_torque if ref is not None else _ZERO)
         cmd = self._command_msg
-        cmd.header.stamp = exo.header.stamp
+        topics.ns_to_stamp(stamp, cmd.header.stamp)
         cmd.effort = out.torque_saturated
         self._pub_command.publish(cmd)
         state = self._state_msg
-        state.header.stamp = exo.header.stamp
+        topics.ns_to_stamp(stamp, state.header.stamp)
         state.law = out.law
         state.reference_position = out.reference_position
         state.reference_velocity = out.reference_velocity

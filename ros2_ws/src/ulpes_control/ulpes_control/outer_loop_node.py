@@ -10,7 +10,7 @@ from __future__ import annotations
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics
+from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
@@ -37,10 +37,12 @@ class OuterLoopNode(Node):
         self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
         self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
         self._inbox = StampInbox(("patient", "interaction"))
-        sub(self, JointState, topics.PATIENT_JOINT_STATES,
-            lambda m: self._on_input("patient", m), qos)
-        sub(self, Interaction, topics.INTERACTION,
-            lambda m: self._on_input("interaction", m), qos)
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
+        for name, msg_type, topic, decode in (
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
+                ("interaction", Interaction, topics.INTERACTION, wire.interaction)):
+            sub(self, msg_type, topic, wire.raw_callback(
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)), qos, raw=True)
         self._interaction_publishers = CachedCount(
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered
@@ -48,8 +50,7 @@ class OuterLoopNode(Node):
         self.get_logger().info(f"outer loop ready: path = {p['trajectory.name']}")
 
     def _on_input(self, name: str, msg) -> None:
-        stamp = topics.stamp_to_ns(msg.header.stamp)
-        self._inbox.put(name, stamp, msg)
+        self._inbox.put(name, msg.stamp_ns, msg)
         for pending in self._inbox.pending("patient"):
             if not self._try_answer(pending):
                 break
@@ -69,7 +70,7 @@ class OuterLoopNode(Node):
                 self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
         out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
         ref = self._reference_msg
-        ref.header.stamp = patient.header.stamp
+        topics.ns_to_stamp(stamp, ref.header.stamp)
         ref.cycle = out.cycle
         ref.cycle_duration = out.cycle_duration
         ref.cycle_time = out.cycle_time
@@ -83,7 +84,7 @@ class OuterLoopNode(Node):
         report = out.cycle_report
         if report is not None:
             msg = CycleReport()
-            msg.header.stamp = patient.header.stamp
+            topics.ns_to_stamp(stamp, msg.header.stamp)
             msg.cycle = report.cycle
             msg.start_time = float(report.start_time)
             msg.duration = float(report.duration)

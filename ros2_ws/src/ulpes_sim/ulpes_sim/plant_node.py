@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics
+from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, request_shutdown
 from ulpes_common.paramspec import ParamSpec
@@ -94,8 +94,13 @@ class PlantNode(Node):
         self._pub_patient = pub(self, JointState, topics.PATIENT_JOINT_STATES, qos)
         self._pub_interaction = pub(self, Interaction, topics.INTERACTION, qos)
         self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS, qos)
-        sub(self, JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
-        sub(self, AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire);
+        # bytes that are no JointTorqueCommand count as a rejected command.
+        sub(self, JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command_bytes, qos,
+            raw=True)
+        sub(self, AssistReference, topics.ASSIST_REFERENCE, wire.raw_callback(
+            self, topics.ASSIST_REFERENCE, wire.assist_reference, self._on_reference), qos,
+            raw=True)
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
 
@@ -161,8 +166,8 @@ class PlantNode(Node):
     def _advance(self, command) -> None:
         """Apply ``command`` (None = safe command) and the pending reference; integrate one Δ."""
         ref = self._reference
-        desired_pos = tuple(ref.position) if ref is not None else None
-        desired_vel = tuple(ref.velocity) if ref is not None else None
+        desired_pos = ref.position if ref is not None else None
+        desired_vel = ref.velocity if ref is not None else None
         try:
             try:
                 rec = self.plant.apply_and_step(command, desired_pos, desired_vel)
@@ -221,10 +226,19 @@ class PlantNode(Node):
         self.get_logger().error(f"rejected torque command ({why}); safe command used",
                                 throttle_duration_sec=1.0)
 
-    def _on_command(self, msg: JointTorqueCommand) -> None:
+    def _on_command_bytes(self, data: bytes) -> None:
+        try:
+            msg = wire.torque_command(data)
+        except wire.WireError as exc:
+            if self._running:
+                self._reject(f"not a JointTorqueCommand: {exc}")
+            return
+        self._on_command(msg)
+
+    def _on_command(self, msg: wire.TorqueCommandView) -> None:
         if not self._running:
             return
-        stamp = topics.stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         effort = msg.effort
         if self._mode == "realtime":
             if stamp >= self._latest_stamp:  # the newest answer wins, whatever order they come
@@ -246,13 +260,13 @@ class PlantNode(Node):
         self._command = (float(effort[0]), float(effort[1]))
         self._try_advance()
 
-    def _on_reference(self, msg: AssistReference) -> None:
+    def _on_reference(self, msg: wire.AssistReferenceView) -> None:
         if self._mode == "realtime":  # the latest reference, as for the command
-            if self._running and (self._latest_reference is None or topics.stamp_to_ns(
-                    msg.header.stamp) >= topics.stamp_to_ns(self._latest_reference.header.stamp)):
+            if self._running and (self._latest_reference is None
+                                  or msg.stamp_ns >= self._latest_reference.stamp_ns):
                 self._latest_reference = msg
             return
-        if self._running and topics.stamp_to_ns(msg.header.stamp) == self._stamp_ns():
+        if self._running and msg.stamp_ns == self._stamp_ns():
             self._reference = msg
             self._try_advance()
 

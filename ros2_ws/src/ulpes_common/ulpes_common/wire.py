@@ -1,0 +1,142 @@
+"""Readers of the per-step messages' wire bytes (CDR), for raw subscriptions (no rclpy).
+
+A typed rclpy subscription converts every message into a Python message object (fixed arrays
+become numpy arrays, each field goes through a property setter): 15–25 µs per message here,
+several times what the middleware's delivery itself costs. The graph's nodes subscribe with
+``raw=True`` and read the few fields they use straight from the serialized bytes with ``struct``
+(~1–2 µs). The wire format is unchanged: any ROS 2 publisher of these types is read, whatever
+its ``frame_id`` or joint names (strings and sequences are walked, not assumed).
+
+Format: the 4-byte encapsulation header (``00 01 00 00``: plain CDR, little endian; what Fast DDS
+sends on x86 and ARM), then the fields with CDR alignment (a value of size n at a multiple of n
+from the end of the encapsulation header). A payload that is not little-endian CDR or is cut
+short raises :class:`WireError`.
+"""
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_D2 = struct.Struct("<2d")
+_ASSIST = struct.Struct("<13d")       # cycle_duration .. assist_torque[1]
+_INTERACTION = struct.Struct("<12d")  # assist_torque[0] .. movement_capability
+_ORIGIN = 4  # CDR alignment counts from the end of the encapsulation header
+
+
+class WireError(ValueError):
+    """Bytes that are not a (little-endian CDR) message of the expected type."""
+
+
+class JointStateView(NamedTuple):
+    """sensor_msgs/JointState: stamp (integer ns) and the per-joint arrays as tuples."""
+    stamp_ns: int
+    position: tuple
+    velocity: tuple
+    effort: tuple
+
+
+class AssistReferenceView(NamedTuple):
+    """ulpes_msgs/AssistReference: the fields the plant and the inner loop use."""
+    stamp_ns: int
+    position: tuple
+    velocity: tuple
+    assist_torque: tuple
+
+
+class InteractionView(NamedTuple):
+    """ulpes_msgs/Interaction: the fields the outer loop uses."""
+    stamp_ns: int
+    assist_torque: tuple
+    muscle_torque: tuple
+
+
+class TorqueCommandView(NamedTuple):
+    """ulpes_msgs/JointTorqueCommand."""
+    stamp_ns: int
+    effort: tuple
+
+
+def _align(offset: int, size: int) -> int:
+    return offset + (-(offset - _ORIGIN) % size)
+
+
+def _header(data: bytes) -> tuple[int, int]:
+    """std_msgs/Header at the start: (stamp ns, offset after frame_id)."""
+    if len(data) < 16 or data[1] != 1:
+        raise WireError("not a little-endian CDR payload" if len(data) >= 16 else "too short")
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    (n,) = _U32.unpack_from(data, 12)
+    return sec * 1_000_000_000 + nanosec, 16 + n
+
+
+def _doubles(data: bytes, offset: int) -> tuple[tuple, int]:
+    """A float64[] sequence at ``offset``: (values, offset after it)."""
+    offset = _align(offset, 4)
+    (n,) = _U32.unpack_from(data, offset)
+    offset = _align(offset + 4, 8) if n else offset + 4
+    end = offset + 8 * n
+    if end > len(data):
+        raise WireError("sequence runs past the end of the message")
+    return struct.unpack_from(f"<{n}d", data, offset), end
+
+
+def joint_state(data: bytes) -> JointStateView:
+    try:
+        stamp, o = _header(data)
+        o = _align(o, 4)
+        (names,) = _U32.unpack_from(data, o)
+        o += 4
+        for _ in range(names):  # skip the names (any length)
+            o = _align(o, 4)
+            (n,) = _U32.unpack_from(data, o)
+            o += 4 + n
+        position, o = _doubles(data, o)
+        velocity, o = _doubles(data, o)
+        effort, _ = _doubles(data, o)
+    except struct.error as exc:
+        raise WireError(f"sensor_msgs/JointState: {exc}") from None
+    return JointStateView(stamp, position, velocity, effort)
+
+
+def assist_reference(data: bytes) -> AssistReferenceView:
+    try:
+        stamp, o = _header(data)
+        o = _align(_align(o, 4) + 4, 8)  # uint32 cycle, then the float64s
+        v = _ASSIST.unpack_from(data, o)
+    except struct.error as exc:
+        raise WireError(f"ulpes_msgs/AssistReference: {exc}") from None
+    return AssistReferenceView(stamp, v[5:7], v[7:9], v[11:13])
+
+
+def interaction(data: bytes) -> InteractionView:
+    try:
+        stamp, o = _header(data)
+        v = _INTERACTION.unpack_from(data, _align(o, 8))
+    except struct.error as exc:
+        raise WireError(f"ulpes_msgs/Interaction: {exc}") from None
+    return InteractionView(stamp, v[0:2], v[2:4])
+
+
+def torque_command(data: bytes) -> TorqueCommandView:
+    try:
+        stamp, o = _header(data)
+        effort = _D2.unpack_from(data, _align(o, 8))
+    except struct.error as exc:
+        raise WireError(f"ulpes_msgs/JointTorqueCommand: {exc}") from None
+    return TorqueCommandView(stamp, effort)
+
+
+def raw_callback(node, topic: str, decode, handler):
+    """Subscription callback for ``raw=True``: ``handler(decode(bytes))``; bytes that do not
+    decode are dropped with an error in ``node``'s log (at most one a second)."""
+    def on_bytes(data: bytes) -> None:
+        try:
+            msg = decode(data)
+        except WireError as exc:
+            node.get_logger().error(f"dropped a message on {topic}: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
+        handler(msg)
+    return on_bytes
