@@ -162,6 +162,8 @@ class Host:
             except Exception as exc:  # failing while answering the last state: still report it
                 self._fail(exc)
                 break
+        # Everything published is in the recorder before the writers go (it may lag behind).
+        self._runtime.wait_for_acks([n for name, n in self.nodes.items() if name != "recorder"])
         recorder = self.nodes.get("recorder")
         if recorder is not None:
             from ulpes_record.recorder_node import _spin_until_quiet

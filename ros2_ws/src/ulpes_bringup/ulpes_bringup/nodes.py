@@ -43,10 +43,13 @@ COMPOSITIONS = ("one-process", "per-node")
 DEFAULT_COMPOSITION = "one-process"
 #: Name (and log file) of the one-process graph's process.
 GRAPH_PROCESS = "graph"
-#: Whether the recorder joins the one-process graph. Measured (README, Performance): in its own
-#: process it runs on the second core beside the lock-step loop; hosted, its callbacks and its
-#: writer thread share the loop's core and GIL.
-RECORDER_IN_GRAPH = False
+#: Whether the recorder joins the one-process graph: yes. Measured (README, Performance): in its
+#: own process it falls behind a graph that runs several times faster than real time (it takes
+#: ~8 messages per step in Python; the lag grew to seconds in 10 s runs and the run's end waited
+#: for it to drain), and past its subscriptions' depth it would lose steps. Hosted, its takes run
+#: in step with the lock-step loop on the one executor: the bag is complete when the run ends,
+#: and the graph needs one process (~70 MiB) less.
+RECORDER_IN_GRAPH = True
 #: The nodes of the one-process graph (start order of ulpes_bringup.composition).
 GRAPH_NODES = ("outer_loop", "inner_loop", "plant")
 

@@ -88,7 +88,7 @@ def parse_args(argv=None):
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--composition", choices=COMPOSITIONS, default=DEFAULT_COMPOSITION,
                     help="one-process: plant, outer and inner loop as nodes of one process on "
-                         "one executor (the recorder in its own process), ~5x faster; per-node: "
+                         "one executor (the recorder too), several times faster; per-node: "
                          "every node its own process (what you get starting the nodes by hand). "
                          "Same topics, QoS, parameters and, for the same seed, the same bag. "
                          f"Default: {DEFAULT_COMPOSITION}")

@@ -7,6 +7,7 @@ Parameter errors exit with status 2 (see ros_params).
 from __future__ import annotations
 
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -52,6 +53,24 @@ def make_executor(kind: str = "events"):
         except ImportError:  # older rclpy
             pass
     return SingleThreadedExecutor()
+
+
+def wait_for_acks(nodes, timeout: float = 5.0) -> None:
+    """Block until every reliable subscriber (the recorder) acknowledged everything ``nodes``
+    published, or ``timeout`` wall seconds: a writer destroyed earlier takes its unsent samples
+    with it (a recorder that lagged behind a fast graph would lose the run's last steps)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        for pub in list(node.publishers):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                pub.wait_for_all_acked(Duration(seconds=left))
+            except Exception:  # context already shut down (Ctrl-C of a single node)
+                return
 
 
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,
