@@ -91,4 +91,10 @@ def test_realtime_mode_paces_to_the_wall_clock_with_the_latest_command(processes
     assert rtf <= 1.1, f"real-time mode ran faster than the wall clock ({rtf})"
     assert len(data["exo"]) >= 100  # the stand-in saw the states and answered some
     assert all(math.isfinite(v) for row in data["exo"] for v in row)
-    _counter(log, "late_commands")  # counted (how many depends on the machine's load)
+    # What pacing cost is counted (how much depends on the machine's load), consistently:
+    late, stale, none = (_counter(log, k) for k in ("late_steps", "stale_command_steps",
+                                                    "no_command_steps"))
+    age_max = _counter(log, "command_age_max")
+    age_mean = float(re.findall(r"command_age_mean = ([0-9.]+)", log)[-1])
+    assert 0 <= late <= 500 and 0 <= stale + none <= 500
+    assert (stale > 0) == (age_max >= 1) and age_mean <= age_max

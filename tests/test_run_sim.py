@@ -20,9 +20,12 @@ PER_STEP = ("/clock", "/ulpes/exo/joint_states", "/ulpes/patient/joint_states",
             "/ulpes/outer/assist_reference", "/ulpes/inner/state")
 
 
-def _run_sim(out: Path, env, *extra, duration=3.0):
+def _run_sim(out: Path, env, *extra, duration=3.0, composition=None):
+    """run_sim in the default composition, or ``composition`` (the process tests: per-node)."""
     args = [sys.executable, RUN_SIM, "--scenario", "case1", "--law", "uptac", "--duration",
             str(duration), "--out", str(out), "--quiet", "--domain", env["ROS_DOMAIN_ID"], *extra]
+    if composition:
+        args += ["--composition", composition]
     return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
 
@@ -143,7 +146,7 @@ def _wait_for_sim_time(out: Path, seconds: float, timeout: float = 120):
 def test_ctrl_c_stops_everything_and_leaves_a_readable_bag(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID="42", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "interrupted"
-    proc = _run_sim(out, env, duration=60.0)
+    proc = _run_sim(out, env, duration=60.0, composition="per-node")
     try:
         _wait_for_sim_time(out, 1.0)
         t0 = time.monotonic()
@@ -163,7 +166,7 @@ def test_ctrl_c_stops_everything_and_leaves_a_readable_bag(tmp_path):
 def test_a_node_that_dies_is_named_and_nothing_is_left_behind(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID="43", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "crash"
-    proc = _run_sim(out, env, duration=60.0)
+    proc = _run_sim(out, env, duration=60.0, composition="per-node")
     try:
         _wait_for_sim_time(out, 1.0)
         victims = [pid for pid in _graph_processes(out)

@@ -162,8 +162,14 @@ class Host:
             except Exception as exc:  # failing while answering the last state: still report it
                 self._fail(exc)
                 break
-        # Everything published is in the recorder before the writers go (it may lag behind).
-        self._runtime.wait_for_acks([n for name, n in self.nodes.items() if name != "recorder"])
+        # Everything published reached the recorder before the writers go. Hosted, it cannot lag
+        # (its takes share the executor); a recorder elsewhere may, and acks arrive at Fast
+        # DDS's heartbeat period (up to ~3 s), hence the wait only for remote subscribers.
+        t_ack = time.monotonic()
+        self._runtime.wait_for_acks([n for name, n in self.nodes.items() if name != "recorder"],
+                                    timeout=5.0)
+        if time.monotonic() - t_ack > 0.5:
+            self.logger.info(f"waited {time.monotonic() - t_ack:.1f} s for subscribers' acks")
         recorder = self.nodes.get("recorder")
         if recorder is not None:
             from ulpes_record.recorder_node import _spin_until_quiet

@@ -34,8 +34,7 @@ from sensor_msgs.msg import JointState
 
 from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount
-from ulpes_common.node_runtime import (EXECUTOR_PARAM, main_for, request_shutdown,
-                                       wait_for_acks)
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, request_shutdown
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
@@ -211,9 +210,9 @@ class PlantNode(Node):
         self._running = False
         self._publish_state()  # the final state, so every listener sees t_end
         self._publish_diagnostics()
-        # A writer destroyed before its reliable readers (the recorder) acknowledged takes the
-        # unsent samples with it: wait for the acks (a recorder may lag behind a fast graph).
-        wait_for_acks([self], timeout=10.0)
+        # Data leaves at publish(); a short linger lets DDS finish any resend before the writers
+        # go. (Not wait_for_all_acked(): Fast DDS learns of acks at its heartbeat period, ~3 s.)
+        time.sleep(0.2)
         wall = time.monotonic() - (self._t_run_wall or self._t_start_wall)
         sim = self._step * self.plant.dt
         self.get_logger().info(
