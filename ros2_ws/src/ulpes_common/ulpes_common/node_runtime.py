@@ -44,7 +44,7 @@ def set_shutdown_handler(handler: Callable[[object, int], None] | None) -> None:
 
 def make_executor(kind: str = "events"):
     """The executor the graph uses. ``events`` is rclpy's EventsExecutor (3-4x less latency per
-    message than the SingleThreadedExecutor here: ../shared/ENVIRONMENT.md); ``single`` is the
+    message than the SingleThreadedExecutor here: README, Performance); ``single`` is the
     classic one."""
     if kind == "events":
         try:
@@ -84,8 +84,10 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
         executor = make_executor(kind)
         executor.add_node(node)
         try:
-            # spin_once in a loop, not spin(): EventsExecutor.spin() stalled here (lock-step
-            # plant after two steps) while spin_once() does not.
+            # spin_once in a loop, not spin(): rclpy 7.1.6's EventsExecutor.spin() stalls here
+            # (lock-step plant after two steps; in the one-process graph the plant's first
+            # steady-clock timer never ran). Not the QoS-event handlers: it stalls as before
+            # with them removed (topics.create_graph_*), so this loop stays.
             while node.context.ok():
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
