@@ -328,10 +328,10 @@ def _print_summary(summary: dict) -> None:
                            ("deadline_misses", "deadline misses"),
                            ("rejected_commands", "rejected commands"),
                            ("late_steps", "real time: late steps"),
-                           ("stale_command_steps", "real time: stale-command steps"),
-                           ("command_age_max", "real time: max command age [steps]"),
-                           ("command_age_mean", "real time: mean command age [steps]"),
-                           ("no_command_steps", "real time: steps with no command")):
+                           ("stale_command_steps", "real time: stale commands"),
+                           ("command_age_max", "real time: command age max"),
+                           ("command_age_mean", "real time: command age mean"),
+                           ("no_command_steps", "real time: steps, no command")):
             val = summary.get(key, m.get(key, (m.get("realtime") or {}).get(key)))
             if val is None:
                 continue
