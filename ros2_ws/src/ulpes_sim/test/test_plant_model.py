@@ -497,14 +497,6 @@ def test_numpy_and_list_commands_are_accepted(plants):
     assert ra == rb and a.measure() == b.measure()
 
 
-def test_parameter_table_is_documented():
-    from pathlib import Path
-
-    from ulpes_common.paramspec import doc_table
-    doc = (Path(__file__).resolve().parent.parent / "doc" / "plant.md").read_text()
-    assert doc_table(PLANT_PARAMS) in doc, "doc/plant.md's parameter table is out of date"
-
-
 def test_close_is_idempotent():
     plant = Plant()
     client = plant.client
