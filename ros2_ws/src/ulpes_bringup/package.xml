@@ -12,6 +12,8 @@
   <exec_depend>ulpes_control</exec_depend>
   <exec_depend>ulpes_record</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
