@@ -122,11 +122,12 @@ def generated_docs(src: Path = SRC) -> dict[Path, str]:
         path = src / entry.doc
         if path not in texts:
             texts[path] = path.read_text() if path.is_file() else f"# {node}\n"
-        block = BEGIN.format(node=node) + "\n" + render_table(node, entry) + "\n" + END.format(node=node)
-        pattern = _block_pattern(node)
+        block = "\n".join((BEGIN.format(node=node), render_table(node, entry),
+                           END.format(node=node)))
         text = texts[path]
-        if pattern.search(text):
-            texts[path] = pattern.sub(lambda _m: block, text, count=1)
+        found = _block_pattern(node).search(text)
+        if found:
+            texts[path] = text[:found.start()] + block + text[found.end():]
         else:
             texts[path] = text.rstrip("\n") + f"\n\n## Parameters of `{node}`\n\n{block}\n"
     return texts
