@@ -16,7 +16,7 @@ plant:
     seed: 0
     physics.dt: 0.001
     exo.torque_limit: [20.0, 10.0]          # mu_tau (2.4)
-    exo.armature: [1.0, 1.0]                 # J_r, PARAMETERS.md
+    exo.armature: [1.0, 1.0]                 # J_r, docs/model.md
     strap.stiffness: [200.0, 200.0]          # K_s (2.3)
     strap.damping: [20.0, 20.0]              # B_s (2.3)
     patient.stiffness: [85.0, 85.0]          # K_p (3.3)
@@ -53,7 +53,7 @@ inner_loop:
     strap_stiffness: [200.0, 200.0]
     strap_damping: [20.0, 20.0]
     funnel.predefined_time: 0.5              # T_d
-    funnel.lower_initial_excess: [0.003, 0.003]   # Case 3 funnels (Sect. 4.3, ERRATA form)
+    funnel.lower_initial_excess: [0.003, 0.003]   # Case 3 funnels (Sect. 4.3, docs/errata.md#e1)
     funnel.lower_final: [0.001, 0.001]
     funnel.upper_initial_excess: [0.003, 0.002]
     funnel.upper_final: [0.0005, 0.0005]

@@ -122,7 +122,7 @@ def _repair_cmake_exports() -> None:
     """The wheels' rosidl cmake exports hard-code the wheel builder's include paths.
 
     Rewrite them to this venv's python include dir and numpy include dir
-    (../shared/ENVIRONMENT.md, "The cmake fix")."""
+    (docs/environment.md#the-cmake-fix)."""
     code = ("import sysconfig, numpy, json; print(json.dumps([sysconfig.get_paths()['include'], "
             "numpy.get_include()]))")
     out = subprocess.run([str(_venv_python()), "-c", code], capture_output=True, text=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import importlib
+import posixpath
 import re
 import sys
 from dataclasses import dataclass
@@ -85,6 +86,15 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+_DOC_REF = re.compile(r"(?<![\w/.])docs/([\w-]+\.md)((?:#[\w-]+)?)")
+
+
+def _link_docs(text: str, doc: str) -> str:
+    """``docs/errata.md#e1`` in a description becomes a link that works from ``doc``."""
+    up = posixpath.relpath("docs", posixpath.join("ros2_ws/src", posixpath.dirname(doc)))
+    return _DOC_REF.sub(lambda m: f"[{m.group(0)}]({up}/{m.group(1)}{m.group(2)})", text)
+
+
 def render_table(node: str, entry: NodeParameters) -> str:
     """The generated block's content (between the markers) for one node."""
     declared = " + ".join(f"`{ref.replace(':', '.')}`" for ref in entry.tables)
@@ -99,8 +109,9 @@ def render_table(node: str, entry: NodeParameters) -> str:
             default_cell = "(below)"
         else:
             default_cell = f"`{_cell(default)}`"
+        description = _link_docs(_cell(spec.description), entry.doc)
         lines.append(f"| `{spec.name}` | {default_cell} | {_cell(spec.unit or '-')} | "
-                     f"{_cell(spec.allowed())} | {_cell(spec.description)} |")
+                     f"{_cell(spec.allowed())} | {description} |")
     if long_defaults:
         lines += ["", "Long defaults:", ""]
         lines += [f"* `{name}`: `{value}`" for name, value in long_defaults]

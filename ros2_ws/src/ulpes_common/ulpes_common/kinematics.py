@@ -2,10 +2,11 @@
 
 Convention: shoulder at the origin of the arm plane, θ1 = shoulder angle from +x, θ2 = elbow angle
 relative to the upper arm, both counter-clockwise positive about +z. Joint arrays are ordered
-[shoulder, elbow]; lengths in m, angles in rad. Defaults (../PARAMETERS.md): l1 = 0.30 m,
+[shoulder, elbow]; lengths in m, angles in rad. Defaults (docs/model.md): l1 = 0.30 m,
 l2 = 0.28 m.
 
-The paper (Sect. 2) writes P_p = (Jᵀ)⁻¹θ_p and θ_d = Jᵀ P_d; that is loose notation (ERRATA).
+The paper (Sect. 2) writes P_p = (Jᵀ)⁻¹θ_p and θ_d = Jᵀ P_d; that is loose notation
+(docs/errata.md#e17).
 Here P_p is the forward kinematics of θ_p and θ_d the analytic inverse kinematics of P_d, with
 one elbow branch chosen and kept (``elbow_sign``), so θ_d is continuous along a path.
 
@@ -82,7 +83,7 @@ def ik_angles(x: float, y: float, l1: float, l2: float, elbow_sign: int = 1) -> 
 
 def inverse_kinematics(point, l1: float = DEFAULT_L1, l2: float = DEFAULT_L2,
                        elbow_sign: int = 1) -> np.ndarray:
-    """Analytic IK of endpoint ``point`` (x, y) in m → θ = [θ1, θ2] rad (ERRATA, Sect. 2: θ_d).
+    """Analytic IK of endpoint ``point`` (x, y) in m → θ = [θ1, θ2] rad (docs/errata.md#e17: θ_d).
 
     One branch is kept: sign(θ2) = ``elbow_sign`` (θ2 ∈ (0, π) for +1, (−π, 0) for −1; θ2 = 0 or
     π on the workspace boundary). θ1 is wrapped into (−π, π]. Raises ValueError naming the point

@@ -23,7 +23,7 @@ def request_shutdown(node, code: int = 0) -> None:
 
 def make_executor(kind: str = "events"):
     """The executor the graph uses. ``events`` is rclpy's EventsExecutor (3-4x less latency per
-    message than the SingleThreadedExecutor here: ../shared/ENVIRONMENT.md); ``single`` is the
+    message than the SingleThreadedExecutor here: docs/environment.md); ``single`` is the
     classic one."""
     if kind == "events":
         try:

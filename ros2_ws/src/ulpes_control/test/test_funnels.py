@@ -1,4 +1,4 @@
-"""Funnels (3.11)-(3.12) (ERRATA form), Assumption 3.3 bounds, shifting function (3.14)."""
+"""Funnels (3.11)-(3.12) (corrected, docs/errata.md#e1), Assumption 3.3 bounds, shifting (3.14)."""
 import math
 
 import numpy as np

@@ -1,7 +1,7 @@
 """Control laws: torques for hand-computed inputs, registry, parameter checks, NaN-freedom.
 
-The expected torques are re-derived here from the paper's formulas (with the ERRATA resolutions
-documented in doc/inner_loop.md), not by calling the laws' helpers.
+The expected torques are re-derived here from the paper's formulas (with the corrections of
+docs/errata.md, as coded in doc/inner_loop.md), not by calling the laws' helpers.
 """
 import math
 import random
@@ -93,7 +93,7 @@ def test_law_parameters_must_carry_the_law_prefix():
     assert "test_bad_prefix" not in available_laws()
 
 
-# ---------------------------------------------------------------- iPD (4.3), ERRATA sign
+# ------------------------------------------------------ iPD (4.3), sign of docs/errata.md#e11
 
 
 def test_ipd_torque_by_hand():
@@ -176,7 +176,7 @@ def test_blf_smc_at_the_funnel_is_clipped_and_flagged():
 
 
 def uptac_by_hand(e, ed, q, g, gd, f_hat, acc, lam0, k, alpha, phi, zeta=0.0, floor=1e-3):
-    """(3.45) with p = sigma = r1 = 1, eps = 1/9 (r2 = 8/9, r3 = 7/9), ERRATA resolutions."""
+    """(3.45) with p = sigma = r1 = 1, eps = 1/9 (r2 = 8/9, r3 = 7/9), docs/errata.md E4-E7."""
     z1 = g * e
     z2 = g * (ed - alpha * q)
     lam1 = lam0 + k * abs(z1) ** (1 / 9)

@@ -4,7 +4,7 @@ Pure math, no ROS. Per-joint quantities are ordered [shoulder, elbow]. The scala
 ``math`` (plain floats are ~10x faster than numpy on 2-element data, and these run 1000x per
 simulated second); the classes add per-joint convenience methods returning numpy arrays.
 
-Paper corrections (see ``doc/inner_loop.md`` and ``/work/shared/paper/ERRATA.md``):
+Paper corrections (see ``doc/inner_loop.md`` and docs/errata.md):
 
 * (3.11)/(3.12) as printed, ``(mu0 - t/T_d)·e^{1-T_d/(T_d-t)} + mu_inf``, goes negative after
   ~1 ms for mu0 ~ 2e-3. We use ``mu0·(1 - t/T_d)·e^{1-T_d/(T_d-t)} + mu_inf`` on [0, T_d) and
@@ -28,14 +28,15 @@ _W_NEGLIGIBLE = 1.0 / 745.0
 
 FUNNEL_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("funnel.lower_initial_excess", [2e-3, 3e-3],
-              "mu_0l in (3.11) (ERRATA form): initial excess of the lower funnel over its final "
-              "width, so mu_el(0) = mu_0l + mu_inf_l. The paper requires mu_0l > mu_inf_l",
+              "mu_0l in (3.11), corrected (docs/errata.md#e1): initial excess of the lower funnel "
+              "over its final width, so mu_el(0) = mu_0l + mu_inf_l. The paper requires "
+              "mu_0l > mu_inf_l",
               "rad", 0.0, math.inf, low_open=True, length=2),
     ParamSpec("funnel.lower_final", [7.5e-4, 5e-4],
               "mu_inf_l in (3.11): lower funnel width from T_d on (the error must stay > -mu_el)",
               "rad", 0.0, math.inf, low_open=True, length=2),
     ParamSpec("funnel.upper_initial_excess", [3e-3, 2e-3],
-              "mu_0u in (3.12) (ERRATA form): initial excess of the upper funnel, "
+              "mu_0u in (3.12), corrected (docs/errata.md#e1): initial excess of the upper funnel, "
               "mu_eu(0) = mu_0u + mu_inf_u. The paper requires mu_0u > mu_inf_u",
               "rad", 0.0, math.inf, low_open=True, length=2),
     ParamSpec("funnel.upper_final", [5e-4, 5e-4],
@@ -45,8 +46,8 @@ FUNNEL_PARAMS: tuple[ParamSpec, ...] = (
               "T_d in (3.11)-(3.12): time at which both funnels reach their final widths",
               "s", 0.0, math.inf, low_open=True),
     ParamSpec("funnel.barrier_clip", 0.995,
-              "largest barrier argument x = (|z1|/mu)^k used inside tan/sec^2 (ERRATA (3.17)); "
-              "reaching it counts as a funnel violation",
+              "largest barrier argument x = (|z1|/mu)^k used inside tan/sec^2 "
+              "(docs/errata.md#e10); reaching it counts as a funnel violation",
               "", 0.0, 1.0, low_open=True, high_open=True),
 )
 
@@ -63,7 +64,7 @@ SHIFTING_PARAMS: tuple[ParamSpec, ...] = (
 def check_funnel_params(values: Mapping[str, Any]) -> None:
     """Cross-parameter checks of the paper: mu_0 > mu_inf > 0 per joint, 0 < T_s <= T_d.
 
-    The paper states mu_0 > mu_inf for its printed form. With the ERRATA form mu_0 is an excess
+    The paper states mu_0 > mu_inf for its printed form. With the corrected form mu_0 is an excess
     (any mu_0 > 0 gives a shrinking funnel), but every funnel in the paper satisfies the stated
     inequality, so we keep it as the paper states it."""
     for side in ("lower", "upper"):
@@ -80,7 +81,9 @@ def check_funnel_params(values: Mapping[str, Any]) -> None:
 
 def funnel_value(t: float, initial_excess: float, final_width: float,
                  predefined_time: float) -> float:
-    """mu(t) of (3.11)/(3.12), ERRATA form: mu0·(1 - t/T_d)·e^{1 - T_d/(T_d - t)} + mu_inf.
+    """mu(t) of (3.11)/(3.12), corrected: mu0·(1 - t/T_d)·e^{1 - T_d/(T_d - t)} + mu_inf.
+
+    The printed bracket (mu0 - t/T_d) is docs/errata.md#e1.
 
     Held at mu0 + mu_inf for t < 0; exactly mu_inf for t >= T_d (no 0/0 at T_d)."""
     if t >= predefined_time:
@@ -172,7 +175,7 @@ def funnels_from_params(values: Mapping[str, Any]) -> tuple[PerformanceFunnel, P
 
 
 def shifting_value(t: float, shifting_time: float, offset: float) -> float:
-    """g_s(t) = min(1, t/T_s + c) (continuous form of (3.14), ERRATA); c for t < 0."""
+    """g_s(t) = min(1, t/T_s + c) (continuous form of (3.14), docs/errata.md#e3); c for t < 0."""
     return min(1.0, max(t, 0.0) / shifting_time + offset)
 
 
@@ -214,7 +217,8 @@ def barrier_argument(error: float, lower: float, upper: float, exponent: float,
     """Barrier argument x = (|z|/mu)^k of the tan-type BLF (3.17), clipped to ``clip`` < 1.
 
     mu is the lower funnel for z <= 0 (a = 1 in (3.17)) and the upper one for z > 0. Returns
-    (x, clipped); clipping keeps tan/sec^2 finite when |z| reaches the funnel (ERRATA (3.17))."""
+    (x, clipped); clipping keeps tan/sec^2 finite when |z| reaches the funnel
+    (docs/errata.md#e10)."""
     ratio = abs(error) / (lower if error <= 0.0 else upper)
     if ratio >= clip ** (1.0 / exponent):  # compare before the power: no overflow for huge z
         return clip, True

@@ -8,10 +8,11 @@ Pure Python (no rclpy). The node layer declares ``OUTER_LOOP_PARAMS`` as ROS par
 Choices where the paper is silent or wrong (see also ../doc/outer_loop.md):
 
 * τ in (3.1) is the time within the current cycle, not the global time (trajectory.py).
-* (3.2) is clamped to [k_min, k_max] (ERRATA: unclamped it reaches 2k_min − k_max ≈ 0).
+* (3.2) is clamped to [k_min, k_max] (docs/errata.md#e14: unclamped it reaches 2k_min − k_max
+  ≈ 0).
 * τ̄_a ("average assistive torque of the previous cycle") is selectable; default the assistance
-  share of ../PARAMETERS.md, 100·Σ(|τ_a,1|+|τ_a,2|)/Σ(|τ_a,1|+|τ_a,2|+|τ_p,1|+|τ_p,2|) in %,
-  because a plain mean torque (≲ 1 N·m here) never comes near ζ2 = 55 and sends k_d straight
+  share (docs/model.md#mean-assist), 100·Σ(|τ_a,1|+|τ_a,2|)/Σ(|τ_a,1|+|τ_a,2|+|τ_p,1|+|τ_p,2|)
+  in %, because a plain mean torque (≲ 1 N·m here) never comes near ζ2 = 55 and sends k_d straight
   to k_min. ``mean_torque`` (mean |τ_a| over samples and joints, N·m) is the literal reading.
 * The first cycle runs at k_d = k_max (no previous cycle); k_d is held for a whole cycle.
 * A cycle ends at the first update whose cycle time is within half a control step of k_d
@@ -32,7 +33,7 @@ from ulpes_common.paramspec import ParamSpec, ParameterError, require, validate
 from ulpes_control import trajectory as traj
 
 
-# Impedance (3.4) defaults: 1.25 × the patient's K_p = 85, B_p = 15.5 (PARAMETERS.md).
+# Impedance (3.4) defaults: 1.25 × the patient's K_p = 85, B_p = 15.5 (docs/model.md#impedance).
 _GAMMA = 1.25
 
 OUTER_LOOP_PARAMS: Tuple[ParamSpec, ...] = (
@@ -63,8 +64,9 @@ OUTER_LOOP_PARAMS: Tuple[ParamSpec, ...] = (
               "unit of τ̄_a (paper: 55, Case 3: 60)", "", low=0.0, low_open=True),
     ParamSpec("task.mean_assist_definition", "assistance_share",
               "τ̄_a in (3.2): 'assistance_share' = strap torque magnitude as a percentage of "
-              "strap + voluntary muscle torque magnitudes over the previous cycle (PARAMETERS.md)"
-              ", or 'mean_torque' = mean absolute strap torque over samples and joints in N*m",
+              "strap + voluntary muscle torque magnitudes over the previous cycle "
+              "(docs/model.md#mean-assist), or 'mean_torque' = mean absolute strap torque over "
+              "samples and joints in N*m",
               choices=("assistance_share", "mean_torque")),
     ParamSpec("time_step", 0.001, "control period Δ; a cycle ends on the step nearest to k_d",
               "s", low=0.0, low_open=True),
@@ -87,8 +89,9 @@ def task_performance(mean_assist: float, k_min: float, k_max: float, zeta1: floa
 
         k_d = k_max − (k_max − k_min)(1 − tanh(ζ1(τ̄_a − ζ2))),
 
-    clamped to [k_min, k_max] (ERRATA: unclamped, small τ̄_a gives k_d → 2k_min − k_max). It is
-    non-decreasing in τ̄_a: more assistance needed → longer, slower cycle."""
+    clamped to [k_min, k_max] (docs/errata.md#e14: unclamped, small τ̄_a gives
+    k_d → 2k_min − k_max). It is non-decreasing in τ̄_a: more assistance needed → longer, slower
+    cycle."""
     k = k_max - (k_max - k_min) * (1.0 - math.tanh(zeta1 * (mean_assist - zeta2)))
     if not k >= k_min:  # also catches NaN
         return k_min
@@ -124,7 +127,7 @@ class InteractionAccumulator:
 
 
 def assistance_share(acc: InteractionAccumulator) -> float:
-    """τ̄_a = 100·Σ(|τ_a,1|+|τ_a,2|)/Σ(|τ_a,1|+|τ_a,2|+|τ_p,1|+|τ_p,2|), % (PARAMETERS.md).
+    """τ̄_a = 100·Σ(|τ_a,1|+|τ_a,2|)/Σ(|τ_a,1|+|τ_a,2|+|τ_p,1|+|τ_p,2|), % (docs/model.md).
     0 when nothing was recorded or every torque was zero (no assistance delivered)."""
     total = acc.sum_assist + acc.sum_muscle
     return 100.0 * acc.sum_assist / total if total > 0.0 else 0.0

@@ -40,8 +40,8 @@ AUXILIARY_PARAMS: tuple[ParamSpec, ...] = (
               "phi_i in the auxiliary system (3.13) q' = (tau_m - tau_v) - phi·q; phi > 1",
               "1/s", 1.0, math.inf, low_open=True, length=2),
     ParamSpec("auxiliary.substeps", 4,
-              "substeps per control step for (3.13) while the input saturates (ERRATA: explicit "
-              "Euler at 1 kHz can go unstable there)", "", 1, 1000),
+              "substeps per control step for (3.13) while the input saturates "
+              "(docs/errata.md#n2: explicit Euler at 1 kHz can go unstable there)", "", 1, 1000),
 )
 
 # A sample counts as "at t - Delta" within a quarter delay (clock jitter, float sums of 0.001).
@@ -117,10 +117,11 @@ class AuxiliarySystem:
       interval and the exact exponential solution is used (stable for any phi·dt).
     * If it does (UPTAC: q enters z2 = g_s(e' - alpha·q) and tau_v), the loop q -> tau_v -> q is
       very stiff while the input saturates (dtau_v/dq ~ lambda2, 10^2..10^3 1/s, unbounded as
-      s2 -> 0; ERRATA). There q is integrated on ``substeps`` substeps by linearly implicit
-      (Rosenbrock-)Euler, q+ = q + h·f/(1 - h·f'), re-evaluating tau_v(q) with the step's other
-      inputs frozen and Delta_tau(q) = sat(tau_v(q)) - tau_v(q); f' = -phi - dtau_v/dq while
-      saturated (non-positive part only): unconditionally stable for the decaying modes.
+      s2 -> 0; docs/errata.md#n2). There q is integrated on ``substeps`` substeps by linearly
+      implicit (Rosenbrock-)Euler, q+ = q + h·f/(1 - h·f'), re-evaluating tau_v(q) with the
+      step's other inputs frozen and Delta_tau(q) = sat(tau_v(q)) - tau_v(q);
+      f' = -phi - dtau_v/dq while saturated (non-positive part only): unconditionally stable for
+      the decaying modes.
       The error rate seen by tau_v advances along the ULM prediction
       e'(t + s) = e'(t) + s·error_acceleration (F_hat + alpha·tau_m - theta_r''), as it does in
       continuous time; with e' frozen, q absorbs a one-sample-old velocity and the saturated

@@ -189,7 +189,7 @@ class TrajectoryGenerator:
     """Maps a phase (and its rate and acceleration) to the desired endpoint and joint state.
 
     ``path`` is a path object (see :data:`PATHS`), ``l1``, ``l2`` the patient's link lengths,
-    ``elbow_sign`` the IK branch kept for the whole run (ERRATA: one branch)."""
+    ``elbow_sign`` the IK branch kept for the whole run (docs/errata.md#e17: one branch)."""
 
     def __init__(self, path, l1: float = kin.DEFAULT_L1, l2: float = kin.DEFAULT_L2,
                  elbow_sign: int = 1):

@@ -5,7 +5,7 @@ Eqs. (2.1)/(2.2) of the paper: M(θ)θ̈ + C(θ, θ̇)θ̇ + G(θ) = τ, θ = [s
 ``ulpes_common.kinematics``). The arm moves in the horizontal x–y plane, so G = 0 unless gravity
 is put into the plane (then it points along −y).
 
-Parameters the paper leaves out (../doc/plant.md, /work/shared/PARAMETERS.md):
+Parameters the paper leaves out (../doc/plant.md, docs/model.md):
 
 * masses: Table 1;
 * centre of mass: on the link axis, at ``com`` m from the link's proximal joint (mid-link by
@@ -42,8 +42,8 @@ TABLE2_MOMENTS_KG_MM2 = {
     "patient_forearm": (583.10, 10046.14, 10145.05),
 }
 
-DEFAULT_LENGTHS_M = (0.30, 0.28)  # PARAMETERS.md: upper arm, forearm (exo = patient)
-DEFAULT_REFLECTED_INERTIA = (1.0, 1.0)  # PARAMETERS.md: J_r per exo joint, kg·m²
+DEFAULT_LENGTHS_M = (0.30, 0.28)  # docs/model.md: upper arm, forearm (exo = patient)
+DEFAULT_REFLECTED_INERTIA = (1.0, 1.0)  # docs/model.md: J_r per exo joint, kg·m²
 
 
 def joint_axis_inertia_from_table2(moments_kg_mm2) -> float:
@@ -117,13 +117,13 @@ def make_arm(masses, lengths, com_ratios, inertias, armature=(0.0, 0.0)) -> ArmP
 
 
 def default_exo_arm() -> ArmParams:
-    """Exoskeleton arm with Table 1–2 values, PARAMETERS.md lengths, mid-link COM, J_r = 1."""
+    """Exoskeleton arm with Table 1–2 values, docs/model.md lengths, mid-link COM, J_r = 1."""
     return make_arm(table_masses("exo"), DEFAULT_LENGTHS_M, (0.5, 0.5), table_inertias("exo"),
                     DEFAULT_REFLECTED_INERTIA)
 
 
 def default_patient_arm() -> ArmParams:
-    """Patient arm with Table 1–2 values, PARAMETERS.md lengths, mid-link COM, no armature."""
+    """Patient arm with Table 1–2 values, docs/model.md lengths, mid-link COM, no armature."""
     return make_arm(table_masses("patient"), DEFAULT_LENGTHS_M, (0.5, 0.5),
                     table_inertias("patient"))
 

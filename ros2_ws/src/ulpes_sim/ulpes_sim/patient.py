@@ -11,7 +11,7 @@ the last knot. The paper's Case 1 schedule (0.1 until 6 s, +0.05/s, 1 from 24 s)
 
 Case 3 muscle shaking ("tremor"): 0.075·sin(8πt) N·m on both joints, i.e. amplitude 0.075 N·m at
 4 Hz; here per-joint amplitudes, a frequency and a phase, added to τ_p by the plant. It is not part
-of the voluntary torque τ_p (PARAMETERS.md excludes it from the assistance share).
+of the voluntary torque τ_p (docs/model.md excludes it from the assistance share).
 
 Plain floats throughout (called once per physics substep).
 """

@@ -11,8 +11,8 @@ with the muscle model (3.3) τ_p = k_m(K_p(θ_d − θ_p) + B_p(θ̇_d − θ̇_
 
 Choices where the paper is silent (doc/plant.md has the full list):
 
-* **Reflected actuator inertia J_r** (PARAMETERS.md): pybullet has no joint armature. Each
-  substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with pybullet's own M
+* **Reflected actuator inertia J_r** (docs/model.md#actuator-inertia): pybullet has no joint
+  armature. Each substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with pybullet's own M
   (``calculateMassMatrix``) and bias h = Cθ̇ + G (``calculateInverseDynamics`` at θ̈ = 0), and
   applies τ − J_r θ̈_e. pybullet then computes exactly that θ̈_e, because
   M θ̈_e + h = τ − J_r θ̈_e. Two cheap calls (~1 µs each), no approximation.

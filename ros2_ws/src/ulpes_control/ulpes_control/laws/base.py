@@ -121,7 +121,7 @@ class ControlLaw:
 
     ``USES_AUXILIARY``: True if tau_c depends on the auxiliary state q; the law then implements
     ``torque_given_auxiliary(joint, q)`` so the auxiliary system can be integrated on substeps
-    with tau_v(q) re-evaluated (ERRATA (3.13))."""
+    with tau_v(q) re-evaluated (docs/errata.md#n2)."""
 
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()

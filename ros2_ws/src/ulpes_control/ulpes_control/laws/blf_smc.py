@@ -4,7 +4,7 @@ Printed (4.2), per joint:
   u = -beta2(s1)·Phi(s1)·[ [s2]^(a/r2) + beta1(s1)^(a/r2)·[s1]^(a/r1) ]^(r3/a)
       - (G(x)/H)·sgn([s2]^(a/r2) + beta1(s1)^(a/r2)·[s1]^(a/r1)).
 
-Symbols the paper leaves undefined (ERRATA (4.2)); our choices:
+Symbols the paper leaves undefined (docs/errata.md#e13); our choices:
 * s1 = e = theta_e - theta_r, s2 = e' (no shifting function: that is the paper's point of contrast).
 * Phi(s1) = sec^2(pi·x/2), x = (|e|/mu)^k, the tan-type barrier factor on the *same* funnels
   (mu = mu_el for e <= 0, mu_eu for e > 0), k = ``blf_smc.barrier_exponent`` (default 2, the

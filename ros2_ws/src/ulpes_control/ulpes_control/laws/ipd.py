@@ -1,8 +1,8 @@
 """iPD (4.3): intelligent PD on the ultra-local model (comparison law, Case 2).
 
 Printed: u = (F_hat - theta_r'' + K_p·e + K_d·e')/alpha, which with e = theta_e - theta_r is
-unstable. ERRATA (Fliess & Join): u = -(F_hat - theta_r'' + K_p·e + K_d·e')/alpha, so with an exact
-estimate e'' + K_d·e' + K_p·e = 0.
+unstable. Corrected (Fliess & Join, docs/errata.md#e11):
+u = -(F_hat - theta_r'' + K_p·e + K_d·e')/alpha, so with an exact estimate e'' + K_d·e' + K_p·e = 0.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_l
 
 @register_law("ipd")
 class Ipd(ControlLaw):
-    """iPD (4.3) with the ERRATA sign: tau = -(F_hat - theta_r'' + K_p·e + K_d·e')/alpha."""
+    """iPD (4.3) with the corrected sign: tau = -(F_hat - theta_r'' + K_p·e + K_d·e')/alpha."""
 
     PARAMS = (
         ParamSpec("ipd.kp", 4000.0, "K_p in (4.3): proportional gain (Case 2: 4000)", "1/s^2",

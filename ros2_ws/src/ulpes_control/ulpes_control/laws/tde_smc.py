@@ -12,7 +12,7 @@ are odd in e, so with our e the same law reads
 
 which gives s' = -mu1·s - mu2·sig(s)^beta - k·|Omega|·sgn(s) + (F - F_hat).
 
-Symbols the paper leaves undefined (ERRATA (4.1)); our choices:
+Symbols the paper leaves undefined (docs/errata.md#e12); our choices:
 * Omega = r1·e' + r2·rho'(e)·e' (so that s' = e'' + Omega).
 * rho(e) = sig(e)^gamma for |e| >= e0 and, inside the band |e| < e0, the C^1 odd polynomial
   l1·e + l2·e·|e| with l1 = (2 - gamma)·e0^(gamma-1), l2 = (gamma - 1)·e0^(gamma-2) (standard

@@ -3,8 +3,8 @@
 Per joint i (index dropped), with [x]^a = |x|^a·sgn(x), r2 = r1 - eps, r3 = r2 - eps:
 
 * tracking error e = theta_e - theta_r (3.9), e' = theta_e' - theta_r'
-* shifting errors (3.15), ERRATA form: z1 = g_s·e, z2 = g_s·(e' - alpha·q), so that
-  z1' = g_s'·e + z2 + alpha·g_s·q exactly as in (3.16)
+* shifting errors (3.15), corrected (docs/errata.md#e4): z1 = g_s·e, z2 = g_s·(e' - alpha·q),
+  so that z1' = g_s'·e + z2 + alpha·g_s·q exactly as in (3.16)
 * s1 = [z1]^(sigma/r1); a = 1 (lower funnel mu_el) for z1 <= 0, a = 0 (upper mu_eu) for z1 > 0
 * barrier factor Xi = sec^2(pi·x/2), x = (|z1|/mu)^((2p+eps)/r1) clipped to ``funnel.barrier_clip``
   (Psi_1 for a = 1, Psi_2 for a = 0; (3.19))
@@ -21,7 +21,7 @@ Per joint i (index dropped), with [x]^a = |x|^a·sgn(x), r2 = r1 - eps, r3 = r2 
        ·(2^(2-r2/sigma)·(2p-r3)·(sigma-eps)·c4/(lambda0·sigma·p))^((sigma-eps)/(2p+eps-sigma))
   (3.41)
 * c6 = c5 + ((2p-r3)/sigma)·2^(1-r2/sigma)·c3 (3.42); lambda2 = c1 + c6 + lambda0/2 (3.45)
-* control (3.45), ERRATA form:
+* control (3.45), corrected (docs/errata.md#e5, #e6):
   tau_v = -(1/alpha)·( F_hat - theta_r'' + alpha·phi·q + zeta_hat
           + (1/g_s)·(lambda2·[s2]^(r3/sigma) + g_s'·(e' - alpha·q))
           + (1/g_s)·( ((2p-r3)/sigma)·2^(1-r2/sigma)·c2·|s1|^(1-r1/sigma)·|s2|^(r2/sigma-1)
@@ -30,14 +30,14 @@ Per joint i (index dropped), with [x]^a = |x|^a·sgn(x), r2 = r1 - eps, r3 = r2 
 
 Choices where the paper has typos or gaps (also in doc/inner_loop.md):
 
-1. z2 = g_s·(e' - alpha·q) (ERRATA (3.15)/(3.16)).
+1. z2 = g_s·(e' - alpha·q) (docs/errata.md#e4).
 2. The g_s' term: with this z2, z2' = g_s·(F - theta_r'' + alpha·tau_v + alpha·phi·q)
    + g_s'·(e' - alpha·q). The printed (1/g_s)·g_s'·z2 would leave g_s'·z2·(1/g_s - 1) uncancelled,
    so the term inside the (1/g_s)(...) bracket is g_s'·(e' - alpha·q) (= g_s'·z2/g_s): it cancels
-   exactly (ERRATA (3.45)).
+   exactly (docs/errata.md#e5).
 3. |g_s'·z1 + g_s·q| -> |g_s'·e + alpha·g_s·q| (the z1' term of (3.16)), and the whole
-   q-compensation term is multiplied by sgn(s2) (ERRATA: needed for (3.44) -> (3.46)). Its factors
-   |s2|^(negative) are floored: sgn(s2)·|s2|^k becomes s2·f^(k-1) for |s2| < f
+   q-compensation term is multiplied by sgn(s2) (docs/errata.md#e6: needed for (3.44) ->
+   (3.46)). Its factors |s2|^(negative) are floored: sgn(s2)·|s2|^k becomes s2·f^(k-1) for |s2| < f
    (``uptac.s2_floor``), i.e. a linear ramp through 0 that meets sgn(s2)·|s2|^k at |s2| = f.
    This keeps the term bounded and continuous (a plain sgn with a floor would still switch by
    the full floored magnitude at s2 = 0 and chatter).
@@ -79,14 +79,15 @@ class Uptac(ControlLaw):
                   "sigma >= r1 > 3·eps (so r1 > r2 > r3 > eps > 0)", "", 0.0, math.inf,
                   low_open=True),
         ParamSpec("uptac.epsilon", 1.0 / 9.0, "eps in (3.17): exponent step; r1 > 3·eps > 0 "
-                  "(ERRATA: 1/5 is markedly gentler than the paper's 1/9)", "", 0.0, math.inf,
-                  low_open=True),
+                  "(docs/errata.md#n3: 1/5 is markedly gentler than the paper's 1/9)", "", 0.0,
+                  math.inf, low_open=True),
         ParamSpec("uptac.lambda0", [10.0, 10.0], "lambda_0,i in (3.25): base gain per joint",
                   "", 0.0, math.inf, low_open=True, length=2),
         ParamSpec("uptac.eta", 1.0, "eta in (3.27)/(3.47): adaptation rate 1/eta", "",
                   0.0, math.inf, low_open=True),
         ParamSpec("uptac.s2_floor", 1e-3, "floor f of |s2| in the negative powers of the "
-                  "q-compensation term of (3.45) (ERRATA); linear ramp through 0 below it",
+                  "q-compensation term of (3.45) (docs/errata.md#e6); linear ramp through 0 "
+                  "below it",
                   "(rad/s)^(sigma/r2)", 0.0, math.inf, low_open=True),
         ParamSpec("uptac.adaptive_leakage", 0.0, "leakage k in zeta_hat' = (3.47) - k·zeta_hat; "
                   "0 = as printed (a deviation when > 0)", "1/s", 0.0, math.inf),
