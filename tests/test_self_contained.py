@@ -1,4 +1,4 @@
-"""No Markdown or Python file of the repository refers to a path outside it.
+"""No Markdown, Python, YAML, TOML or text file of the repository refers to a path outside it.
 
 A clone has nothing but the repository: a fact it relies on must be stated in its own docs
 (docs/model.md, docs/errata.md, docs/environment.md, the package docs) and cited by relative link
@@ -15,13 +15,12 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-# Built from parts so that this file does not match itself.
-_NOTES = "sha" + "red"
+_NOTES = "shared"
 FORBIDDEN = [
     (re.compile(r"\.\./" + _NOTES + r"\b"), "a path into the notes folder beside the repository"),
     (re.compile(r"(?<![\w.])/(?:work|home|root|Users|mnt)/[\w.+-]+"),
      "an absolute path on someone's machine"),
-    (re.compile(r"\b" + "ERR" + r"ATA\b"), "the old notes' errata: cite docs/errata.md#eN instead"),
+    (re.compile(r"\bERRATA\b"), "the old notes' errata: cite docs/errata.md#eN instead"),
 ]
 _MD_NAME = re.compile(r"(?<![\w/.-])([A-Z][A-Z0-9_]+\.md)\b")  # PARAMETERS.md-style note names
 _MD_LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
@@ -39,7 +38,9 @@ def _files(*suffixes: str) -> list[Path]:
     return sorted(p for p in paths if p.suffix in suffixes and p.is_file())
 
 
-SOURCES = _files(".md", ".py")
+# Every text file we write, except this checker (its patterns would match themselves).
+SOURCES = [p for p in _files(".md", ".py", ".yaml", ".toml", ".txt")
+           if p != Path(__file__).resolve()]
 MARKDOWN = [p for p in SOURCES if p.suffix == ".md"]
 
 

@@ -1,0 +1,78 @@
+"""The import rules of docs/architecture.md: math apart from plumbing.
+
+Every module of ulpes_common, ulpes_sim, ulpes_control and ulpes_record is pure (no rclpy, no
+rcl_interfaces, no message package, not even inside a function) unless it is one of the ROS
+adapters listed here and in the package map; a new module is pure until it is added to the list.
+The packages import each other only downwards: common <- sim, control, record <- bringup.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parent.parent / "ros2_ws" / "src"
+
+#: The ROS adapters: node modules and the plumbing that wires ParamSpecs and executors to rclpy.
+ADAPTERS = {
+    "ulpes_common/ros_params.py", "ulpes_common/node_runtime.py", "ulpes_common/topics.py",
+    "ulpes_sim/plant_node.py",
+    "ulpes_control/outer_loop_node.py", "ulpes_control/inner_loop_node.py",
+    "ulpes_record/recorder_node.py", "ulpes_record/bench_recorder.py",
+}
+#: package -> the packages of ours it may import (ulpes_msgs only from its adapters).
+ALLOWED = {
+    "ulpes_common": set(),
+    "ulpes_sim": {"ulpes_common"},
+    "ulpes_control": {"ulpes_common"},
+    "ulpes_record": {"ulpes_common"},
+}
+ROS = ("rclpy", "rcl_interfaces", "ulpes_msgs")
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def _modules(package: str) -> list[Path]:
+    return sorted((SRC / package / package).rglob("*.py"))
+
+
+MODULES = [(pkg, path) for pkg in ALLOWED for path in _modules(pkg)]
+
+
+def _rel(path: Path) -> str:
+    return str(path.relative_to(SRC)).split("/", 1)[1]
+
+
+def _id(value) -> str:
+    return value if isinstance(value, str) else _rel(value)
+
+
+PURE = [(pkg, path) for pkg, path in MODULES if _rel(path) not in ADAPTERS]
+
+
+def test_the_adapters_exist():
+    present = {_rel(p) for _, p in MODULES}
+    assert ADAPTERS <= present, f"stale adapter entries: {sorted(ADAPTERS - present)}"
+
+
+@pytest.mark.parametrize("package,path", PURE, ids=_id)
+def test_pure_modules_import_no_ros(package, path):
+    ros = sorted(m for m in _imports(path) if m in ROS or m.endswith("_msgs"))
+    assert not ros, (f"{_rel(path)} is a pure module but imports {ros}; move the ROS part into a "
+                     "node module (or list it as an adapter in docs/architecture.md and here)")
+
+
+@pytest.mark.parametrize("package,path", MODULES, ids=_id)
+def test_packages_import_only_downwards(package, path):
+    ours = {m for m in _imports(path) if m.startswith("ulpes_")} - {package, "ulpes_msgs"}
+    assert ours <= ALLOWED[package], (f"{_rel(path)} imports {sorted(ours - ALLOWED[package])}; "
+                                      f"{package} may import only {sorted(ALLOWED[package])}")
