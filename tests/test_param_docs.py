@@ -63,10 +63,10 @@ def test_registry_names_exactly_the_tables_the_node_declares(node):
 
 def test_check_mode_reports_a_stale_table_and_a_missing_block(tmp_path, capsys):
     src = tmp_path / "src"
-    for entry in NODE_PARAMETERS.values():
-        target = src / entry.doc
+    for doc in ["ulpes_bringup/package.xml"] + [e.doc for e in NODE_PARAMETERS.values()]:
+        target = src / doc
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(SRC / entry.doc, target)
+        shutil.copy(SRC / doc, target)
     assert param_docs.main(["--check", "--src", str(src)]) == 0
 
     plant_doc = src / NODE_PARAMETERS["plant"].doc

@@ -165,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="change nothing; exit 1 and print a diff when a table is out of date")
     parser.add_argument("--src", type=Path, default=SRC, help="ros2_ws/src (default: %(default)s)")
     args = parser.parse_args(argv)
+    if not (args.src / "ulpes_bringup" / "package.xml").is_file():
+        parser.error(f"--src {args.src} is not the workspace's src folder (ros2_ws/src)")
     if args.check:
         diffs = differences(args.src)
         for d in diffs:
