@@ -44,7 +44,7 @@ def set_shutdown_handler(handler: Callable[[object, int], None] | None) -> None:
 
 def make_executor(kind: str = "events"):
     """The executor the graph uses. ``events`` is rclpy's EventsExecutor (3-4x less latency per
-    message than the SingleThreadedExecutor here: README, Performance); ``single`` is the
+    message than the SingleThreadedExecutor here: docs/environment.md); ``single`` is the
     classic one."""
     if kind == "events":
         try:

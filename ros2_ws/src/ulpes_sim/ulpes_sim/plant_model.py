@@ -11,13 +11,13 @@ with the muscle model (3.3) τ_p = k_m(K_p(θ_d − θ_p) + B_p(θ̇_d − θ̇_
 
 Choices where the paper is silent (doc/plant.md has the full list):
 
-* **Reflected actuator inertia J_r** (PARAMETERS.md): pybullet has no joint armature. Each
-  substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with the exo's M and bias
-  h = Cθ̇ + G in closed form (``arm_model``, the same rigid-body model pybullet builds from the
-  URDF: they agree to 1e-13, see the tests), and applies τ − J_r θ̈_e. pybullet then computes
-  exactly that θ̈_e, because M θ̈_e + h = τ − J_r θ̈_e. No approximation; plain floats cost
-  ~1 µs per substep where pybullet's ``calculateMassMatrix`` + ``calculateInverseDynamics``
-  cost ~4 µs (doc/plant.md, Performance).
+* **Reflected actuator inertia J_r** (docs/model.md#actuator-inertia): pybullet has no joint
+  armature. Each substep the plant computes θ̈_e = (M(θ_e) + J_r)⁻¹(τ − h) with the exo's M and
+  bias h = Cθ̇ + G in closed form (``arm_model``, the same rigid-body model pybullet builds from
+  the URDF: they agree to 1e-13, see the tests), and applies τ − J_r θ̈_e. pybullet then
+  computes exactly that θ̈_e, because M θ̈_e + h = τ − J_r θ̈_e. No approximation; plain floats
+  cost ~0.4 µs per substep where pybullet's ``calculateMassMatrix`` +
+  ``calculateInverseDynamics`` cost ~4 µs (doc/plant.md, Numbers).
 * **Substeps**: the strap and muscle torques are explicit (computed from the state at the start
   of each substep), so the stiff strap (B_s = 20, K_s = 200 on a forearm of ~0.03 kg·m²) limits
   the physics step. At Δ = 1 ms the semi-implicit Euler map is unstable at k_m = 1 (spectral
