@@ -12,6 +12,8 @@
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>sensor_msgs</test_depend>
+  <test_depend>ulpes_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
