@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark the graph against the middleware-free floor (Case 1, UPTAC).
 
-    python3 scripts/bench_graph.py [--duration 10] [--json FILE] [--modes direct,one-process,per-node]
+    python3 scripts/bench_graph.py [--duration 10] [--json FILE]
+                                   [--modes direct,one-process,per-node]
 
 Runs the same window in a direct loop (plant model, outer loop, inner loop called in order, no
 middleware), the one-process graph and the per-node graph, each graph with and without recording,

@@ -170,7 +170,8 @@ def main(argv=None, repo: Path | None = None) -> int:
     steps = int(round(args.duration / 0.001))
     if "direct" in modes:
         res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
-                              "--duration", f"{args.duration:g}", "--scenario-file", str(scenario_file)],
+                              "--duration", f"{args.duration:g}",
+                              "--scenario-file", str(scenario_file)],
                              capture_output=True, text=True)
         if res.returncode != 0:
             raise SystemExit(f"bench_graph: the direct loop failed:\n{res.stderr[-3000:]}")

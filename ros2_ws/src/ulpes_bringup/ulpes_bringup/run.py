@@ -14,8 +14,13 @@ import sys
 import time
 from pathlib import Path
 
-from ulpes_bringup.nodes import (COMPOSITIONS, DEFAULT_COMPOSITION, GRAPH_PROCESS,
-                                 RECORDER_IN_GRAPH, graph_command, process_plan)
+from ulpes_bringup.nodes import (
+    COMPOSITIONS,
+    DEFAULT_COMPOSITION,
+    GRAPH_PROCESS,
+    RECORDER_IN_GRAPH,
+    process_plan,
+)
 from ulpes_bringup.processes import NodeProcess, stop_all
 from ulpes_bringup.scenario import effective_parameters, scenario_path
 

@@ -1,6 +1,5 @@
 """The raw readers of ulpes_common.wire agree with rclpy's own serialization, field by field."""
 import pytest
-
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
@@ -57,6 +56,7 @@ def test_interaction_and_command(frame):
 
 def test_bad_bytes_raise_wire_error():
     good = serialize_message(JointTorqueCommand())
-    for bad in (b"", good[:10], good[:-12], b"\x01" + good[1:2].replace(b"\x01", b"\x00") + good[2:]):
+    big_endian = good[:1] + b"\x00" + good[2:]  # encapsulation CDR_BE
+    for bad in (b"", good[:10], good[:-12], big_endian):
         with pytest.raises(wire.WireError):
             wire.torque_command(bad)

@@ -13,7 +13,6 @@ from sensor_msgs.msg import JointState
 from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
-from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
