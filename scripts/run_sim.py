@@ -4,10 +4,12 @@
     python3 scripts/run_sim.py [--scenario case1|case2i|case2ii|case3|FILE.yaml] [--law uptac]
                                [--duration 40] [--seed 0] [--out DIR] [--gui] [--no-record]
 
-Starts the recorder, outer-loop, inner-loop and plant nodes as separate processes on a private
-ROS_DOMAIN_ID with localhost-only discovery, shows progress (sim time, real-time factor), stops
-when the scenario's duration is reached and shuts every node down. Ctrl-C or a node that dies
-stops the whole graph (a dead node is reported with its last log lines; exit status 1). Writes
+Starts the recorder, outer-loop, inner-loop and plant nodes on a private ROS_DOMAIN_ID with
+localhost-only discovery — as nodes of one process on one executor (``--composition
+one-process``, the default) or as one process per node (``--composition per-node``) — shows
+progress (sim time, real-time factor), stops when the scenario's duration is reached and shuts
+every node down. Ctrl-C or a node that dies or raises stops the whole graph (the node is named,
+with its last log lines; exit status 1). Writes
 into the run folder: ``params.yaml`` (the effective parameters), ``bag/`` (rosbag2-style MCAP),
 ``logs/<node>.log``, ``summary.json`` and ``plots/*.png``.
 """

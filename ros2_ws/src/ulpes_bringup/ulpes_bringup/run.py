@@ -96,7 +96,8 @@ def parse_args(argv=None):
                          "one executor (the recorder too), several times faster; per-node: "
                          "every node its own process (what you get starting the nodes by hand). "
                          "Same topics, QoS, parameters and, for the same seed, the same bag. "
-                         f"Default: {DEFAULT_COMPOSITION}")
+                         f"Default: {DEFAULT_COMPOSITION} (the fastest, for runs and studies); "
+                         "per-node to run a node elsewhere or to watch one node's process")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
     return ap.parse_args(argv)
