@@ -255,7 +255,11 @@ class Recorder(Node):
         for topic, types in self.get_topic_names_and_types():
             rec = self._recordings.get(topic)
             if rec is not None:
-                self._adapt(rec)
+                # Only a publisher we do not match can need a re-subscription: two cheap counts
+                # instead of get_publishers_info_by_topic per topic and period (that was 10 % of
+                # the one-process graph's time, issue 9).
+                if rec.subscription.get_publisher_count() < self.count_publishers(topic):
+                    self._adapt(rec)
                 continue
             if topic in self._ignored or (not self._discover_all and topic not in self._pending):
                 continue
