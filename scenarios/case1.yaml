@@ -42,11 +42,11 @@ outer_loop:
 inner_loop:
   ros__parameters:
     law: uptac
-    alpha: 1.0
-    tde_delay: 0.001
-    torque_limit: [20.0, 10.0]
-    strap_stiffness: [200.0, 200.0]
-    strap_damping: [20.0, 20.0]
+    tde.alpha: 1.0
+    tde.delay: 0.001
+    model.torque_limit: [20.0, 10.0]
+    model.strap_stiffness: [200.0, 200.0]
+    model.strap_damping: [20.0, 20.0]
     funnel.predefined_time: 0.5              # T_d
     funnel.lower_initial_excess: [0.002, 0.003]   # mu_0l (3.11, ERRATA form)
     funnel.lower_final: [0.00075, 0.0005]         # mu_inf_l
@@ -78,4 +78,4 @@ inner_loop:
 
 recorder:
   ros__parameters:
-    compression: zstd
+    bag.compression: zstd

@@ -10,7 +10,7 @@ One short Case-1 run per point, each the full graph through scripts/run_sim.py (
 plots), one after another:
 
 (a) exoskeleton reflected inertia J_r (plant ``exo.armature``, both joints) × TDE input gain α
-    (inner ``alpha``), for every law of ``--laws``. TDE is stable only if the eigenvalues of
+    (inner ``tde.alpha``), for every law of ``--laws``. TDE is stable only if the eigenvalues of
     M_e⁻¹ lie in (0, 2α) (ERRATA); the predicted margin max eig(M_e⁻¹)/2α over the Case-1
     circle is listed beside each point;
 (b) UPTAC's ε (``uptac.epsilon``) at J_r = 1, α = 1;
@@ -71,7 +71,7 @@ def make_point(law: str, jr: float, alpha: float, eps: float, offset: float) -> 
     """One sweep point: its name, the scenario overrides and its coordinates."""
     name = X.point_name(law=law, Jr=jr, alpha=alpha, eps=eps, off=offset)
     overrides = {"plant": {"exo.armature": [jr, jr]},
-                 "inner_loop": {"alpha": alpha, "uptac.epsilon": eps}}
+                 "inner_loop": {"tde.alpha": alpha, "uptac.epsilon": eps}}
     if offset:
         overrides["plant"]["initial.exo_offset"] = [offset, offset]
     return {"name": name, "law": law, "J_r": jr, "alpha": alpha, "epsilon": eps,

@@ -16,13 +16,13 @@ def test_scenario_variant_overrides_sections_and_leaves_the_base_alone():
     base = X.load_scenario("case1")
     doc = X.scenario_variant(base, {"plant": {"exo.armature": (0.5, 0.5),
                                               "initial.exo_offset": [5e-3, 5e-3]},
-                                    "inner_loop": {"alpha": 2.0},
+                                    "inner_loop": {"tde.alpha": 2.0},
                                     "outer_loop": {"handover.enabled": True}})
     plant = doc["plant"]["ros__parameters"]
     assert plant["exo.armature"] == [0.5, 0.5]  # tuples become YAML lists
     assert plant["initial.exo_offset"] == [5e-3, 5e-3]
     assert plant["strap.stiffness"] == [200.0, 200.0]  # the rest is kept
-    assert doc["inner_loop"]["ros__parameters"]["alpha"] == 2.0
+    assert doc["inner_loop"]["ros__parameters"]["tde.alpha"] == 2.0
     assert doc["outer_loop"]["ros__parameters"]["handover.enabled"] is True
     assert base["plant"]["ros__parameters"]["exo.armature"] == [1.0, 1.0]
     assert "initial.exo_offset" not in base["plant"]["ros__parameters"]

@@ -16,9 +16,6 @@ from pathlib import Path
 
 from ulpes_bringup.nodes import NODE_ORDER, node_command
 from ulpes_bringup.processes import NodeProcess, stop_all
-from ulpes_bringup.scenario import effective_parameters, scenario_path
-
-LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
 
 
 class Progress:
@@ -66,14 +63,36 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def registered_laws() -> tuple[str, ...]:
+    """Every law --law accepts: the built-in ones and those of installed plug-ins (entry-point
+    group ``ulpes_control.laws``); a scenario's ``inner_loop.laws.modules`` adds its own."""
+    from ulpes_control.laws import available_laws, load_laws
+    load_laws()
+    return available_laws()
+
+
 def parse_args(argv=None):
-    ap = argparse.ArgumentParser(description="Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save a summary.",
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description="Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save "
+                    "a summary.", formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Parameters are layered: --scenario, then each --params file, then --law/"
+               "--duration/--seed/--gui, then each --set; every parameter left out takes its "
+               "node's declared default. All of it is checked before anything starts (exit "
+               "status 2 on an error).")
     ap.add_argument("--scenario", default="case1",
                     help="case1|case2i|case2ii|case3 or a ROS 2 parameter YAML with a section per "
-                         "node (default: case1)")
-    ap.add_argument("--law", choices=LAWS, default=None,
-                    help="inner-loop control law (default: the scenario's, else uptac)")
+                         "node; a partial file is completed with the nodes' defaults (default: "
+                         "case1)")
+    ap.add_argument("--params", action="append", default=[], metavar="FILE",
+                    help="partial parameter file overlaid on the scenario (repeatable, later "
+                         "wins)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    dest="sets", help="one parameter, value read as YAML, e.g. "
+                    "plant.exo.armature=[0.5,0.5] (repeatable, applied last)")
+    ap.add_argument("--law", default=None, metavar="NAME",
+                    help="inner-loop control law, any registered name: "
+                         + ", ".join(registered_laws())
+                         + " (default: the scenario's, else uptac)")
     ap.add_argument("--duration", type=float, default=None,
                     help="simulated seconds (default: the scenario's, 40)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the plant's random draws")
@@ -90,27 +109,96 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
+def build_scenario(args, repo: Path):
+    """The run's checked, complete parameters from the command line (ScenarioError if bad)."""
+    from ulpes_bringup.scenario import Layer, effective_scenario, layer_from_sets
+
+    options = Layer("command line")
+    if args.law is not None:
+        options.sections.setdefault("inner_loop", {})["law"] = args.law
+        options.labels[("inner_loop", "law")] = f"--law {args.law}"
+    plant = {}
+    if args.duration is not None:
+        plant["duration"] = float(args.duration)
+    if args.seed is not None:
+        plant["seed"] = int(args.seed)
+    if args.gui:
+        plant["gui"] = True
+    if plant:
+        options.sections["plant"] = plant
+    # scenario < --params files < the options < --set (the last word)
+    return effective_scenario(args.scenario, overlays=args.params,
+                              scenarios_dir=repo / "scenarios",
+                              extra=[options, layer_from_sets(args.sets)])
+
+
+def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> None:
+    """run_sim's own settings, which no scenario overrides: sim time for all but the plant,
+    the start-up handshake, and a recorder that writes into the run folder only."""
+    everyone = values.setdefault("/**", {})
+    everyone["use_sim_time"] = True
+    for node in ("outer_loop", "inner_loop", "recorder"):
+        values.setdefault(node, {})["use_sim_time"] = True
+    plant = values.setdefault("plant", {})
+    plant["use_sim_time"] = False  # the plant owns /clock
+    # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
+    plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
+                                            "/ulpes/outer/assist_reference"]
+    if not args.no_record:  # the recorder announces itself once it receives from every publisher
+        plant["startup.wait_for_publishers"].append("/ulpes/recorder/ready")
+    inner = values.setdefault("inner_loop", {})
+    inner["startup.wait_for_publishers"] = ["/ulpes/outer/assist_reference"]
+    rec = values.setdefault("recorder", {})
+    rec["bag.output_dir"] = str(out / "bag")
+    rec["run.scenario_name"] = scenario_name
+    rec["run.scenario_file"] = str(out / "params.yaml")
+    rec["run.info"] = json.dumps({"scenario": scenario_name, "law": inner.get("law", "uptac"),
+                                  "seed": plant.get("seed", 0), "duration": plant.get("duration"),
+                                  "command": " ".join(sys.argv)})
+
+
+def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str]:
+    """(status, reason) of a node that stopped: its exit code, and the message it reported."""
+    from ulpes_common.outcome import EXIT_DIVERGED, describe_exit, read_outcome
+
+    code = node.poll()
+    reported = read_outcome(log_dir, name) or {}
+    reason = reported.get("message") or describe_exit(code)
+    if code == EXIT_DIVERGED:
+        return "diverged", reason
+    return "failed", reason
+
+
 def main(argv=None, repo: Path | None = None) -> int:
     """run_sim's command line; ``repo`` holds ``scenarios/`` and the default ``runs/``."""
+    from ulpes_bringup.scenario import ScenarioError
+    from ulpes_bringup.validate import model_differences
+    from ulpes_common.outcome import OUTCOME_DIR_ENV
+
     repo = Path(repo or Path.cwd())
     args = parse_args(argv)
-    import yaml
-
-    scen_file = scenario_path(args.scenario, repo / "scenarios")
-    args.scenario_name = scen_file.stem
-    scen_doc = yaml.safe_load(scen_file.read_text()) or {}
-    law = args.law or (scen_doc.get("inner_loop", {}) or {}).get("ros__parameters", {}).get(
-        "law", "uptac")
+    try:
+        scenario = build_scenario(args, repo)
+    except ScenarioError as exc:
+        n = len(exc.errors)
+        print(f"run_sim: {n} error{'s' if n > 1 else ''} in the parameters; nothing was "
+              "started:", file=sys.stderr)
+        for line in exc.errors:
+            print(f"  {line}", file=sys.stderr)
+        return exc.exit_code
+    args.scenario_name = scenario.name
+    scen_file = scenario.source or args.scenario
+    law = scenario.get("inner_loop", "law", "uptac")
     args.law = law
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = (args.out or repo / "runs" / f"{args.scenario_name}-{law}-{stamp}").resolve()
     if (out / "bag").exists():
-        raise SystemExit(f"run_sim: {out / 'bag'} already exists; choose another --out")
+        print(f"run_sim: {out / 'bag'} already exists; choose another --out", file=sys.stderr)
+        return 2
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    params = effective_parameters(scen_file, args, out)
-    params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
-    duration = params["plant"]["ros__parameters"].get("duration", 40.0)
+    apply_run_settings(scenario.values, args, out, args.scenario_name)
+    params_file = scenario.write(out / "params.yaml")
+    duration = scenario.get("plant", "duration", 40.0)
 
     env = dict(os.environ)
     domain = args.domain if args.domain is not None else random.randint(70, 101)
@@ -120,9 +208,15 @@ def main(argv=None, repo: Path | None = None) -> int:
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"  # log lines reach us (and the progress bar) at once
     env["PYTHONUNBUFFERED"] = "1"
+    env[OUTCOME_DIR_ENV] = str(out / "logs")  # each node reports how it ended (outcome.py)
 
-    print(f"run_sim: scenario {args.scenario_name} ({scen_file}), law {law}, {duration:g} s sim, "
-          f"ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    extra = "".join(f" + {p}" for p in args.params) + "".join(f" --set {s}" for s in args.sets)
+    print(f"run_sim: scenario {args.scenario_name} ({scen_file}{extra}), law {law}, "
+          f"{duration:g} s sim, ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    differences = model_differences(scenario.values)
+    if differences:
+        print("run_sim: notice: the controllers' model differs from the plant: "
+              + "; ".join(differences), flush=True)
     nodes: dict[str, NodeProcess] = {}
     progress = Progress(duration or None, enabled=not args.quiet)
     interrupted = {"value": False}
@@ -133,24 +227,36 @@ def main(argv=None, repo: Path | None = None) -> int:
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     status, failure = 0, None
+    diverged = None
     t_wall0 = time.monotonic()
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
+
+    def first_dead(during: str):
+        """A node that stopped when it should not have: (name, why); the plant may end by
+        itself (duration reached)."""
+        for name, p in nodes.items():
+            code = p.poll()
+            if code is None or (name == "plant" and code == 0):
+                continue
+            return name, code
+        return None
+
     try:
         order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
         for name in order:
             nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
-                                 or nodes["recorder"].poll() is not None,
+                                 or first_dead("start") is not None,
                                  args.startup_timeout, interrupted):
                     failure = ("recorder", "did not create its bag in time")
                     break
-                if nodes["recorder"].poll() is not None:
-                    failure = ("recorder", f"exited with status {nodes['recorder'].poll()}")
-                    break
+            if first_dead("start") is not None:
+                break
 
         def watch_plant(line: str) -> None:
+            # Display only (progress bar, real-time factor): outcomes come from exit codes.
             if "start-up condition met" in line:
                 progress.start()
             if "sim_time=" in line:
@@ -172,14 +278,16 @@ def main(argv=None, repo: Path | None = None) -> int:
                 for name, n in nodes.items():
                     memory["peak_node_kib"][name] = max(memory["peak_node_kib"].get(name, 0),
                                                         n.memory_kib("VmHWM"))
-            plant_code = nodes["plant"].poll() if "plant" in nodes else 0
-            dead = [n for n, p in nodes.items() if n != "plant" and p.poll() is not None]
-            if dead:
-                failure = (dead[0], f"exited with status {nodes[dead[0]].poll()} during the run")
+            dead = first_dead("run")
+            if dead is not None:
+                name, code = dead
+                kind, reason = _outcome(name, nodes[name], out / "logs")
+                if kind == "diverged":
+                    diverged = reason
+                else:
+                    failure = (name, reason)
                 break
-            if plant_code is not None:
-                if plant_code != 0:
-                    failure = ("plant", f"exited with status {plant_code}")
+            if "plant" in nodes and nodes["plant"].poll() == 0:
                 break
             time.sleep(0.1)
     finally:
@@ -193,18 +301,32 @@ def main(argv=None, repo: Path | None = None) -> int:
 
     if failure:
         name, why = failure
-        print(f"run_sim: node '{name}' {why}. Its last log lines ({nodes[name].log_path}):",
-              file=sys.stderr)
+        print(f"run_sim: node '{name}' failed: {why}. Its last log lines "
+              f"({nodes[name].log_path}):", file=sys.stderr)
         for line in nodes[name].tail:
             print(f"    {line}", file=sys.stderr)
         status = 1
+    elif diverged:
+        print(f"run_sim: {diverged}", file=sys.stderr)
+        status = 3
     if interrupted["value"]:
         status = 130
 
     bag = out / "bag"
+    if status == 130:
+        run_status = "interrupted"
+    elif failure:
+        run_status = f"failed: {failure[0]}: {failure[1]}"
+    elif diverged:
+        run_status = "diverged"
+    else:
+        run_status = "ok"
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
-               "status": "ok" if status == 0 else ("interrupted" if status == 130 else "failed"),
-               "wall_time": round(wall, 2)}
+               "status": run_status, "wall_time": round(wall, 2)}
+    if diverged:
+        summary["diverged"] = diverged
+    if differences:
+        summary["model_differences"] = differences
     rtf = _parse_rtf(plant_summary.get("line", ""))
     if rtf is not None:
         summary["real_time_factor"] = rtf

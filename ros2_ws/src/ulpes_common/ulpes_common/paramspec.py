@@ -9,6 +9,7 @@ Per-joint arrays have ``length=2`` ([shoulder, elbow]); the range applies to eve
 """
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
@@ -17,9 +18,12 @@ from typing import Any, Iterable, Mapping, Sequence
 class ParameterError(ValueError):
     """A parameter value outside its allowed range (or an inconsistent combination)."""
 
-    def __init__(self, name: str, value: Any, allowed: str):
-        self.name, self.value, self.allowed = name, value, allowed
-        super().__init__(f"parameter '{name}' = {value!r} is invalid: allowed {allowed}")
+    def __init__(self, name: str, value: Any, allowed: str, unknown: bool = False):
+        self.name, self.value, self.allowed, self.unknown = name, value, allowed, unknown
+        if unknown:  # an undeclared name: the node would silently ignore it
+            super().__init__(f"unknown parameter '{name}': {allowed.replace('a declared parameter name', 'not declared', 1)}")
+        else:
+            super().__init__(f"parameter '{name}' = {value!r} is invalid: allowed {allowed}")
 
 
 def _fmt(x: float) -> str:
@@ -128,16 +132,39 @@ def defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:
     return {s.name: s.check(s.default) for s in specs}
 
 
-def validate(specs: Iterable[ParamSpec], values: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Defaults overridden by ``values``, each checked; unknown names raise ParameterError."""
+def validate(specs: Iterable[ParamSpec], values: Mapping[str, Any] | None = None,
+             renamed: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Defaults overridden by ``values``, each checked; unknown names raise ParameterError (with
+    the new name of a ``renamed`` one, or the closest declared names)."""
     specs = tuple(specs)
     known = {s.name: s for s in specs}
     values = dict(values or {})
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise ParameterError(unknown[0], values[unknown[0]],
-                             "a declared parameter name (known: " + ", ".join(sorted(known)) + ")")
+        raise unknown_name_error(unknown[0], values[unknown[0]], known, renamed)
     return {s.name: s.check(values.get(s.name, s.default)) for s in specs}
+
+
+def unknown_name_hint(name: str, known: Iterable[str],
+                      renamed: Mapping[str, str] | None = None) -> str:
+    """What to tell a user who wrote the undeclared parameter ``name``: the new name of a renamed
+    parameter ("renamed to tde.alpha"), else the closest declared names ("did you mean
+    strap.stiffness?"), else nothing."""
+    if renamed and name in renamed:
+        return f"renamed to {renamed[name]}"
+    close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+    if not close:  # a right leaf in a wrong group: "stiffness" -> "strap.stiffness"
+        leaf = name.rsplit(".", 1)[-1]
+        close = sorted(k for k in known if k.rsplit(".", 1)[-1] == leaf)[:3]
+    return f"did you mean {' or '.join(close)}?" if close else ""
+
+
+def unknown_name_error(name: str, value: Any, known: Iterable[str],
+                       renamed: Mapping[str, str] | None = None) -> "ParameterError":
+    """ParameterError for an undeclared name, with :func:`unknown_name_hint`."""
+    hint = unknown_name_hint(name, known, renamed)
+    return ParameterError(name, value, "a declared parameter name" + (f" ({hint})" if hint else ""),
+                          unknown=True)
 
 
 def require(condition: bool, name: str, value: Any, allowed: str) -> None:

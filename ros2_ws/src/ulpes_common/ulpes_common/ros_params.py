@@ -8,14 +8,13 @@ and stops the node with exit status 2.
 """
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
 
-from ulpes_common.paramspec import ParameterError, ParamSpec
-
-EXIT_BAD_PARAMETER = 2
+from ulpes_common.outcome import EXIT_BAD_PARAMETER, report
+from ulpes_common.paramspec import ParameterError, ParamSpec, unknown_name_error
 
 
 def _declared_type(spec: ParamSpec) -> Parameter.Type:
@@ -82,7 +81,30 @@ def declare_parameters(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
     return values
 
 
+def refuse_undeclared(node, renamed: Mapping[str, str] | None = None) -> None:
+    """Stop the node (exit status 2) if a parameter file or ``-p`` set a name it did not declare.
+
+    rclpy silently ignores overrides of undeclared parameters, so a typo (``strap.stifness``) or
+    an old name (``alpha``) would run on the default. Call this after every declaration; the
+    message names each such parameter with its new name or the closest declared ones."""
+    declared = set(node._parameters)  # noqa: SLF001  (rclpy keeps no public list of either)
+    overrides = node._parameter_overrides  # noqa: SLF001
+    errors = [unknown_name_error(name, getattr(overrides[name], "value", None), declared,
+                                 renamed) for name in sorted(set(overrides) - declared)]
+    if errors:
+        fail(node, errors[0] if len(errors) == 1 else ParameterErrors(errors))
+
+
+class ParameterErrors(ValueError):
+    """Several parameter errors reported at once."""
+
+    def __init__(self, errors):
+        self.errors = list(errors)
+        super().__init__("; ".join(str(e) for e in self.errors))
+
+
 def fail(node, exc: Exception) -> None:
-    """Log a parameter error and stop the node (exit status 2)."""
+    """Log a parameter error and stop the node (exit status 2, the outcome reported)."""
     node.get_logger().fatal(f"{node.get_name()}: {exc}")
+    report(node.get_name(), EXIT_BAD_PARAMETER, f"parameter error: {exc}")
     raise SystemExit(EXIT_BAD_PARAMETER)

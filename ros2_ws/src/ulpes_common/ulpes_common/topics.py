@@ -39,12 +39,37 @@ GRAPH_HISTORY_DEPTH = 1000
 
 
 def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
-    """QoS of every per-step topic: reliable, transient-local, keep-last ``depth``."""
+    """QoS of every per-step *publisher*: reliable, transient-local, keep-last ``depth``.
+
+    Transient-local costs nothing on the per-step path and lets a transient-local reader that
+    joins late (the recorder, a tool) still get the last ``depth`` messages; it is compatible
+    with readers of any durability."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def subscription_qos(depth: int = GRAPH_HISTORY_DEPTH):
+    """QoS of every per-step *subscription*: reliable, **volatile**, keep-last ``depth``.
+
+    A volatile reader matches volatile and transient-local writers alike, so a client written
+    like the rclpy tutorials (``create_publisher(T, topic, 10)``: reliable, volatile) is heard;
+    a transient-local reader would not match it. Volatile readers get only what is published
+    after the match, so the graph's nodes publish a topic's first message only once their
+    writer matched every reader of it (see ``unmatched_readers``)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def unmatched_readers(node, writers) -> list[str]:
+    """Topics of ``writers`` ({topic: Publisher}) with a reader in the graph that the writer
+    has not matched yet (a message published now would not reach it)."""
+    return [t for t, w in writers.items() if w.get_subscription_count() < node.count_subscribers(t)]
 
 
 def stamp_to_ns(stamp) -> int:

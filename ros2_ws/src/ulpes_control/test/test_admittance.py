@@ -95,9 +95,9 @@ def test_reset_returns_to_rest():
     assert f.offset == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("name,value", [("strap_stiffness", [0.0, 200.0]),
-                                        ("strap_damping", [20.0, -1.0]),
-                                        ("strap_damping", [20.0])])
+@pytest.mark.parametrize("name,value", [("model.strap_stiffness", [0.0, 200.0]),
+                                        ("model.strap_damping", [20.0, -1.0]),
+                                        ("model.strap_damping", [20.0])])
 def test_bad_strap_parameters_raise_naming_them(name, value):
     with pytest.raises(ParameterError) as err:
         validate(ADMITTANCE_PARAMS, {name: value})
@@ -106,5 +106,5 @@ def test_bad_strap_parameters_raise_naming_them(name, value):
 
 def test_defaults_from_parameters_md():
     values = validate(ADMITTANCE_PARAMS)
-    assert values["strap_stiffness"] == (200.0, 200.0)
-    assert values["strap_damping"] == (20.0, 20.0)
+    assert values["model.strap_stiffness"] == (200.0, 200.0)
+    assert values["model.strap_damping"] == (20.0, 20.0)

@@ -122,7 +122,7 @@ def test_every_parameter_is_in_the_package_doc():
 
 def test_parameter_table_contains_every_law_and_the_shared_settings():
     names = {s.name for s in INNER_LOOP_PARAMS}
-    for n in ("law", "alpha", "tde_delay", "torque_limit", "strap_stiffness", "strap_damping",
+    for n in ("law", "tde.alpha", "tde.delay", "model.torque_limit", "model.strap_stiffness", "model.strap_damping",
               "funnel.predefined_time", "shifting.time", "shifting.offset", "auxiliary.phi",
               "uptac.lambda0", "tde_smc.mu1", "blf_smc.beta2", "ipd.kp"):
         assert n in names
@@ -134,10 +134,10 @@ def test_parameter_table_contains_every_law_and_the_shared_settings():
 
 @pytest.mark.parametrize("values,name", [
     ({"law": "pid"}, "law"),
-    ({"alpha": -1.0}, "alpha"),
-    ({"tde_delay": 0.0}, "tde_delay"),
-    ({"torque_limit": [20.0]}, "torque_limit"),
-    ({"strap_damping": [0.0, 20.0]}, "strap_damping"),
+    ({"tde.alpha": -1.0}, "tde.alpha"),
+    ({"tde.delay": 0.0}, "tde.delay"),
+    ({"model.torque_limit": [20.0]}, "model.torque_limit"),
+    ({"model.strap_damping": [0.0, 20.0]}, "model.strap_damping"),
     ({"auxiliary.substeps": 0}, "auxiliary.substeps"),
     ({"uptac.p": 0.5}, "uptac.p"),
     ({"not_a_parameter": 1.0}, "not_a_parameter"),

@@ -97,7 +97,7 @@ def test_law_parameters_must_carry_the_law_prefix():
 
 
 def test_ipd_torque_by_hand():
-    law = make_law("ipd", {"alpha": 0.5})
+    law = make_law("ipd", {"tde.alpha": 0.5})
     inp = inputs((0.01, -0.002), (0.1, -0.3))
     out = law.update(inp)
     # tau = -(F_hat - theta_r'' + Kp e + Kd e')/alpha
@@ -111,7 +111,7 @@ def test_ipd_torque_by_hand():
 
 
 def test_tde_smc_torque_by_hand():
-    law = make_law("tde_smc", {"alpha": 1.25})
+    law = make_law("tde_smc", {"tde.alpha": 1.25})
     inp = inputs((0.01, 5e-5), (0.2, -0.01))
     out = law.update(inp)
     r1, r2, k, mu1, mu2, beta, gamma, e0 = 50, 1, 0.25, 100, 10, 0.8, 0.5, 1e-4
@@ -158,7 +158,7 @@ def test_blf_smc_torque_by_hand():
     assert out.torque == pytest.approx(tuple(expected), rel=1e-12)
     assert out.funnel_violation == (False, False)
 
-    with_tde = make_law("blf_smc", {"blf_smc.use_tde": True, "alpha": 2.0}).update(inp)
+    with_tde = make_law("blf_smc", {"blf_smc.use_tde": True, "tde.alpha": 2.0}).update(inp)
     assert with_tde.torque == pytest.approx(
         ((0.2 - 0.7 + expected[0]) / 2.0, (0.1 + 0.3 + expected[1]) / 2.0), rel=1e-12)
 
@@ -207,7 +207,7 @@ K_UPPER_ELBOW = 2 * (2 * 2e-3 / 0.5) / 5e-4
 
 
 def test_uptac_torque_by_hand_case1_exponents():
-    law = make_law("uptac", {"alpha": 0.8, "uptac.lambda0": [10.0, 6.0]})
+    law = make_law("uptac", {"tde.alpha": 0.8, "uptac.lambda0": [10.0, 6.0]})
     g, gd = 0.41, 2.0                       # t = 0.2: g = t/T_s + c, g' = 1/T_s
     e, ed, q = (-3e-4, 5e-4), (0.01, -0.02), (0.01, -0.02)
     out = law.update(inputs(e, ed, q=q, g=g, g_rate=gd, lower=(1.5e-3, 1.6e-3),
@@ -310,8 +310,8 @@ def test_uptac_general_exponents_differ_from_case1():
     ({"uptac.lambda0": [10.0, 0.0]}, "uptac.lambda0"),
     ({"uptac.eta": -1.0}, "uptac.eta"),
     ({"auxiliary.phi": [1.0, 100.0]}, "auxiliary.phi"),            # phi > 1
-    ({"alpha": 0.0}, "alpha"),
-    ({"torque_limit": [20.0, -10.0]}, "torque_limit"),
+    ({"tde.alpha": 0.0}, "tde.alpha"),
+    ({"model.torque_limit": [20.0, -10.0]}, "model.torque_limit"),
     ({"funnel.upper_initial_excess": [3e-3, 4e-4]}, "funnel.upper_initial_excess"),
     ({"shifting.time": 0.8}, "shifting.time"),                     # T_s > T_d
 ])

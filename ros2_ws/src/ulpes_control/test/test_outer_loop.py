@@ -256,7 +256,7 @@ def test_dataclass_fields_match_messages():
     ({"impedance.stiffness": (85.0,)}, "impedance.stiffness"),
     ({"impedance.damping": (-1.0, 1.0)}, "impedance.damping"),
     ({"handover.enabled": True, "handover.time": 3.5}, "handover.time"),
-    ({"time_step": 0.0}, "time_step"),
+    ({"model.time_step": 0.0}, "model.time_step"),
     ({"no.such": 1.0}, "no.such"),
 ])
 def test_parameter_validation_names_parameter(params, name):

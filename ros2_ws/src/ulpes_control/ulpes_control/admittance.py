@@ -25,10 +25,10 @@ from typing import Sequence
 from ulpes_common.paramspec import ParamSpec
 
 ADMITTANCE_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("strap_stiffness", [200.0, 200.0],
+    ParamSpec("model.strap_stiffness", [200.0, 200.0],
               "K_s in (2.3)/(3.6): strap stiffness per joint (PARAMETERS.md default)", "N*m/rad",
               0.0, math.inf, low_open=True, length=2),
-    ParamSpec("strap_damping", [20.0, 20.0],
+    ParamSpec("model.strap_damping", [20.0, 20.0],
               "B_s in (2.3)/(3.6): strap damping per joint (PARAMETERS.md default); the filter "
               "time constant is B_s/K_s", "N*m*s/rad", 0.0, math.inf, low_open=True, length=2),
 )

@@ -30,7 +30,8 @@ from ulpes_common.paramspec import ParamSpec, validate
 
 from ulpes_control.admittance import ADMITTANCE_PARAMS, AdmittanceFilter
 from ulpes_control.funnels import FUNNEL_PARAMS, SHIFTING_PARAMS
-from ulpes_control.laws import (LawContext, LawInputs, all_law_params, available_laws, law_class)
+from ulpes_control.laws import (LawContext, LawInputs, all_law_params, available_laws, law_class,
+                                load_laws)
 from ulpes_control.tde import (ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC,
                                AuxiliarySystem, TimeDelayEstimator, saturate)
 
@@ -43,12 +44,24 @@ def law_spec() -> ParamSpec:
                      choices=available_laws())
 
 
+LAW_MODULES_SPEC = ParamSpec(
+    "laws.modules", [], "modules that register user laws, imported before `law` is checked: "
+    "module names on the Python path (my_pkg.my_law) or paths of .py files; installed packages "
+    "can instead offer laws through the entry-point group ulpes_control.laws")
+
+
 def inner_loop_params() -> tuple[ParamSpec, ...]:
     """The inner-loop node's parameter table for the laws registered *now* (user laws included
-    once their module is imported)."""
-    return ((law_spec(), ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC) + ADMITTANCE_PARAMS
+    once their module is imported, see ``laws.load_laws``)."""
+    return ((law_spec(), LAW_MODULES_SPEC, ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC) + ADMITTANCE_PARAMS
             + FUNNEL_PARAMS + SHIFTING_PARAMS + AUXILIARY_PARAMS + all_law_params())
 
+
+#: Old names of renamed parameters -> their names now (refused with that hint).
+RENAMED_PARAMS = {"alpha": "tde.alpha", "tde_delay": "tde.delay",
+                  "torque_limit": "model.torque_limit",
+                  "strap_stiffness": "model.strap_stiffness",
+                  "strap_damping": "model.strap_damping"}
 
 # The table with the built-in laws (uptac, tde_smc, blf_smc, ipd).
 INNER_LOOP_PARAMS: tuple[ParamSpec, ...] = inner_loop_params()
@@ -93,17 +106,18 @@ class InnerLoopController:
     ParameterError naming the parameter."""
 
     def __init__(self, params: Mapping[str, Any] | None = None):
-        values = validate(inner_loop_params(), params)
+        load_laws((params or {}).get(LAW_MODULES_SPEC.name, ()))
+        values = validate(inner_loop_params(), params, RENAMED_PARAMS)
         self.params = values
         self.law_name = values["law"]
         self.context = LawContext.from_params(values)
         cls = law_class(self.law_name)
         self.law = cls({k: values[k] for k in (s.name for s in cls.PARAMS)}, self.context)
-        self.admittance = AdmittanceFilter(values["strap_stiffness"], values["strap_damping"])
-        self.tde = TimeDelayEstimator(values["alpha"], values["tde_delay"], JOINTS)
-        self.auxiliary = AuxiliarySystem(values["auxiliary.phi"], values["torque_limit"],
+        self.admittance = AdmittanceFilter(values["model.strap_stiffness"], values["model.strap_damping"])
+        self.tde = TimeDelayEstimator(values["tde.alpha"], values["tde.delay"], JOINTS)
+        self.auxiliary = AuxiliarySystem(values["auxiliary.phi"], values["model.torque_limit"],
                                          values["auxiliary.substeps"])
-        self._torque_limit = tuple(values["torque_limit"])
+        self._torque_limit = tuple(values["model.torque_limit"])
         self.reset()
 
     def reset(self) -> None:

@@ -7,6 +7,7 @@ same patient state). Then it publishes the ``JointTorqueCommand`` stamped t_k an
 """
 from __future__ import annotations
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -14,8 +15,10 @@ from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import main_for
 from ulpes_common.paramspec import ParamSpec
-from ulpes_common.ros_params import declare_parameters, fail
-from ulpes_control.inner_loop import INNER_LOOP_PARAMS, InnerLoopController
+from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
+from ulpes_control.inner_loop import (LAW_MODULES_SPEC, RENAMED_PARAMS, InnerLoopController,
+                                      inner_loop_params)
+from ulpes_control.laws import load_laws
 from ulpes_msgs.msg import AssistReference, InnerLoopState, JointTorqueCommand
 
 NODE_PARAMS = (
@@ -31,24 +34,40 @@ _ZERO = (0.0, 0.0)
 class InnerLoopNode(Node):
     def __init__(self):
         super().__init__("inner_loop")
-        p = declare_parameters(self, NODE_PARAMS + INNER_LOOP_PARAMS)
+        # The law modules first: the laws they register decide the rest of the table.
+        modules = declare_parameters(self, (LAW_MODULES_SPEC,))[LAW_MODULES_SPEC.name]
+        try:
+            load_laws(modules)
+        except ValueError as exc:  # ParameterError naming laws.modules
+            fail(self, exc)
+        specs = tuple(s for s in inner_loop_params() if s.name != LAW_MODULES_SPEC.name)
+        p = declare_parameters(self, NODE_PARAMS + specs)
+        refuse_undeclared(self, RENAMED_PARAMS)
         self.executor_kind = p["executor"]
         try:
-            self.controller = InnerLoopController({s.name: p[s.name] for s in INNER_LOOP_PARAMS})
+            self.controller = InnerLoopController({s.name: p[s.name] for s in specs})
         except ValueError as exc:
             fail(self, exc)
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
-        self._started = not self._startup_topics
-        qos = topics.graph_qos()
-        self._pub_command = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
-        self._pub_state = self.create_publisher(InnerLoopState, topics.INNER_STATE, qos)
+        self._started = False
+        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
         self._inbox = StampInbox(("exo", "patient", "reference"))
         self.create_subscription(JointState, topics.EXO_JOINT_STATES,
-                                 lambda m: self._on_input("exo", m), qos)
+                                 lambda m: self._on_input("exo", m), sub_qos)
         self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
-                                 lambda m: self._on_input("patient", m), qos)
-        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE,
-                                 lambda m: self._on_input("reference", m), qos)
+                                 lambda m: self._on_input("patient", m), sub_qos)
+        self._sub_reference = self.create_subscription(
+            AssistReference, topics.ASSIST_REFERENCE, lambda m: self._on_input("reference", m),
+            sub_qos)
+        # Writers after readers: whoever sees our command writer has our readers too.
+        self._pub_state = self.create_publisher(InnerLoopState, topics.INNER_STATE, qos)
+        self._pub_command = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self._writers = {topics.TORQUE_COMMAND: self._pub_command,
+                         topics.INNER_STATE: self._pub_state}
+        # Until the first answer: retry while the start-up condition is not met (no input
+        # arrives meanwhile: the plant waits for our answer).
+        self._startup_retry = self.create_timer(
+            0.01, self._retry_start, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
         self._last_answered = -1
@@ -64,16 +83,35 @@ class InnerLoopNode(Node):
         self._inbox.put(name, stamp, msg)
         self._try_answer(stamp)
 
+    def _startup_met(self) -> bool:
+        """The start-up topics have publishers (matched by our reader where we have one), and our
+        writers matched every reader in the graph, at least one of the commands."""
+        for t in self._startup_topics:
+            if t == topics.ASSIST_REFERENCE:
+                if self._sub_reference.get_publisher_count() == 0:
+                    return False
+            elif self.count_publishers(t) == 0:
+                return False
+        return (self._pub_command.get_subscription_count() > 0
+                and not topics.unmatched_readers(self, self._writers))
+
+    def _retry_start(self) -> None:
+        if self._started:
+            self._startup_retry.cancel()
+            return
+        for stamp in self._inbox.pending("exo"):
+            self._try_answer(stamp)
+
     def _try_answer(self, stamp: int) -> None:
         inbox = self._inbox
         exo, patient = inbox.get("exo", stamp), inbox.get("patient", stamp)
         if exo is None or patient is None:
             return
         if not self._started:
-            missing = [t for t in self._startup_topics if self.count_publishers(t) == 0]
-            if missing:
+            if not self._startup_met():
                 return  # inputs stay queued; the plant's lock-step waits for us
             self._started = True
+            self._startup_retry.cancel()
             self._reference_publishers.refresh()
         ref = inbox.get("reference", stamp)
         if ref is None and self._reference_publishers() > 0:

@@ -66,7 +66,7 @@ OUTER_LOOP_PARAMS: Tuple[ParamSpec, ...] = (
               "strap + voluntary muscle torque magnitudes over the previous cycle (PARAMETERS.md)"
               ", or 'mean_torque' = mean absolute strap torque over samples and joints in N*m",
               choices=("assistance_share", "mean_torque")),
-    ParamSpec("time_step", 0.001, "control period Δ; a cycle ends on the step nearest to k_d",
+    ParamSpec("model.time_step", 0.001, "control period Δ; a cycle ends on the step nearest to k_d",
               "s", low=0.0, low_open=True),
     ParamSpec("handover.enabled", False, "smooth hand-over between cycles (paper Sect. 4.3 "
               "future work): phase-continuous path, 1/k_d blended over handover.time; false = "
@@ -77,6 +77,9 @@ OUTER_LOOP_PARAMS: Tuple[ParamSpec, ...] = (
               "continuous θ̈_d) or 'quintic' (C2 rate, also continuous jerk)",
               choices=traj.BLENDS),
 )
+
+#: Old names of renamed parameters -> their names now (refused with that hint).
+RENAMED_PARAMS = {"time_step": "model.time_step"}
 
 
 # --- task performance function and τ̄_a -----------------------------------------------------
@@ -188,14 +191,14 @@ class OuterLoopController:
     simulation reset)."""
 
     def __init__(self, params: Optional[dict] = None):
-        p = validate(OUTER_LOOP_PARAMS, params)
+        p = validate(OUTER_LOOP_PARAMS, params, RENAMED_PARAMS)
         require(p["task.k_min"] < p["task.k_max"], "task.k_min", p["task.k_min"],
                 f"less than task.k_max = {p['task.k_max']:g} s")
         require(p["trajectory.elbow_sign"] != 0, "trajectory.elbow_sign",
                 p["trajectory.elbow_sign"], "+1 or -1")
         require(p["trajectory.name"] in traj.PATHS, "trajectory.name", p["trajectory.name"],
                 "one of: " + ", ".join(sorted(traj.PATHS)))
-        require(p["time_step"] < p["task.k_min"], "time_step", p["time_step"],
+        require(p["model.time_step"] < p["task.k_min"], "model.time_step", p["model.time_step"],
                 f"less than task.k_min = {p['task.k_min']:g} s")
         # The blend must end before the next cycle change: the phase gained during it is
         # ≤ handover.time / k_min revolutions.
@@ -217,7 +220,7 @@ class OuterLoopController:
         self._zeta1, self._zeta2 = p["task.zeta1"], p["task.zeta2"]
         self._definition = p["task.mean_assist_definition"]
         self._mean_assist_fn = MEAN_ASSIST_DEFINITIONS[self._definition]
-        self._half_step = 0.5 * p["time_step"]
+        self._half_step = 0.5 * p["model.time_step"]
         self._handover = p["handover.enabled"]
         self._handover_time = p["handover.time"]
         self._blend = p["handover.blend"]

@@ -23,16 +23,16 @@ from typing import Callable, Sequence
 from ulpes_common.paramspec import ParamSpec
 
 ALPHA_SPEC = ParamSpec(
-    "alpha", 1.0,
+    "tde.alpha", 1.0,
     "alpha in the ultra-local model (3.7): constant input gain (about 1/M_e); TDE is stable "
     "only if the eigenvalues of M_e^-1 lie in (0, 2·alpha)", "rad/(s^2*N*m)", 0.0, math.inf,
     low_open=True)
 TDE_DELAY_SPEC = ParamSpec(
-    "tde_delay", 0.001,
+    "tde.delay", 0.001,
     "Delta in (3.8): delay of the time-delay estimate (normally one control period)", "s",
     0.0, 1.0, low_open=True)
 TORQUE_LIMIT_SPEC = ParamSpec(
-    "torque_limit", [20.0, 10.0],
+    "model.torque_limit", [20.0, 10.0],
     "mu_tau in (2.4): symmetric exoskeleton torque limit per joint", "N*m", 0.0, math.inf,
     low_open=True, length=2)
 AUXILIARY_PARAMS: tuple[ParamSpec, ...] = (

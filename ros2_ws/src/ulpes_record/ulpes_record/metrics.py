@@ -38,11 +38,11 @@ from .bag_reader import Bag, open_bag
 JOINTS = ("shoulder", "elbow")
 DEFAULT_SETTLING_TIME = 0.5
 DEFAULT_TORQUE_LIMIT = (20.0, 10.0)
-# Where the parameters live in the scenario file: (node, parameter), first found wins.
-SETTLING_TIME_PARAMETERS = (("inner_loop", "funnel.settling_time"),
-                            ("inner_loop", "funnel.predefined_time"))
-TORQUE_LIMIT_PARAMETERS = (("plant", "exo.torque_limit"), ("plant", "actuator.torque_limit"),
-                           ("inner_loop", "torque_limit"))
+# Where the parameters live in the scenario file: (node, parameter), first found wins. Every one
+# is a declared parameter (ulpes_bringup's tests check it); run_sim stores the complete set, so
+# the defaults below only serve bags recorded without one.
+SETTLING_TIME_PARAMETERS = (("inner_loop", "funnel.predefined_time"),)
+TORQUE_LIMIT_PARAMETERS = (("plant", "exo.torque_limit"), ("inner_loop", "model.torque_limit"))
 PLANT_STATUS = "plant"  # the plant's DiagnosticStatus is named "ulpes_sim: plant"
 _DIAG_KEYS = ("steps", "deadline_misses", "rejected_commands", "saturation_shoulder",
               "saturation_elbow")

@@ -4,8 +4,8 @@ A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing
 :class:`~ulpes_record.bag_writer.BagWriter` (the file format):
 
 * subscribes with ``raw=True`` (exact wire bytes, no per-type code; rclpy's serialize_message
-  would add uninitialised padding that rosbags rejects) to the topics of parameter ``topics`` at
-  start, and every ``discovery_period`` (wall time) to any other topic that appeared;
+  would add uninitialised padding that rosbags rejects) to the topics of parameter ``record.topics`` at
+  start, and every ``record.discovery_period`` (wall time) to any other topic that appeared;
 * requests reliable, keep-last 10000 (a 1 kHz lock-step graph loses nothing while the writer
   thread catches up) and transient-local (what the graph's publishers offer: a recorder that
   matches a publisher a little late still gets the first messages); a subscription whose
@@ -37,7 +37,7 @@ from rclpy.task import Future
 from ulpes_common import topics as graph
 from ulpes_common.node_runtime import make_executor
 from ulpes_common.paramspec import ParameterError, ParamSpec
-from ulpes_common.ros_params import declare_parameters, fail
+from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
 from .bag_sink import BagSink
@@ -54,18 +54,18 @@ DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in graph.GRAPH_
 READY_TOPICS = tuple(name for name in graph.GRAPH_TOPICS if name != graph.ROSOUT)
 
 PARAMETERS = (
-    ParamSpec("output_dir", "", "bag folder to create (must not hold a bag); empty: "
+    ParamSpec("bag.output_dir", "", "bag folder to create (must not hold a bag); empty: "
               "./ulpes_bag_<date>_<time>", ""),
-    ParamSpec("topics", list(DEFAULT_TOPICS), "topics subscribed at start, each '/name:pkg/msg/Type' "
+    ParamSpec("record.topics", list(DEFAULT_TOPICS), "topics subscribed at start, each '/name:pkg/msg/Type' "
               "or '/name' (type taken from the graph once it publishes)", ""),
-    ParamSpec("discovery_period", 0.5, "wall-time period of the check for new topics "
-              "(0: record only `topics`)", "s", 0.0, 60.0),
-    ParamSpec("chunk_size", 1 << 20, "MCAP chunk size; bounds what a SIGKILL can lose", "B",
+    ParamSpec("record.discovery_period", 0.5, "wall-time period of the check for new topics "
+              "(0: record only `record.topics`)", "s", 0.0, 60.0),
+    ParamSpec("bag.chunk_size", 1 << 20, "MCAP chunk size; bounds what a SIGKILL can lose", "B",
               4096, 1 << 28),
-    ParamSpec("compression", "zstd", "MCAP chunk compression", "", choices=tuple(COMPRESSIONS)),
-    ParamSpec("scenario_name", "", "scenario name stored in the bag", ""),
-    ParamSpec("scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)", ""),
-    ParamSpec("run_info", "{}", "JSON object stored in the bag (law, seed, command line, ...)", ""),
+    ParamSpec("bag.compression", "zstd", "MCAP chunk compression", "", choices=tuple(COMPRESSIONS)),
+    ParamSpec("run.scenario_name", "", "scenario name stored in the bag", ""),
+    ParamSpec("run.scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)", ""),
+    ParamSpec("run.info", "{}", "JSON object stored in the bag (law, seed, command line, ...)", ""),
     ParamSpec("ready.wait_for_topics", list(READY_TOPICS), "topics that must each have a "
               "publisher, every one of them matched by our subscription, before `ready.topic` is "
               "offered", ""),
@@ -73,6 +73,13 @@ PARAMETERS = (
               "when the recorder is ready: a node can wait for it before its first step (no "
               "message lost to slow discovery); empty: none", ""),
 )
+
+#: Old names of renamed parameters -> their names now (refused with that hint).
+RENAMED_PARAMS = {"output_dir": "bag.output_dir", "chunk_size": "bag.chunk_size",
+                  "compression": "bag.compression", "topics": "record.topics",
+                  "discovery_period": "record.discovery_period",
+                  "scenario_name": "run.scenario_name", "scenario_file": "run.scenario_file",
+                  "run_info": "run.info"}
 
 #: Subscriber history: deep enough that a 1 kHz topic can wait ~10 s for the writer thread.
 RECORDER_DEPTH = 10000
@@ -146,30 +153,31 @@ class Recorder(Node):
     def __init__(self):
         super().__init__("recorder")
         p = declare_parameters(self, PARAMETERS)
+        refuse_undeclared(self, RENAMED_PARAMS)
         self._params = p
         try:
-            self._run_info = json.loads(p["run_info"])
+            self._run_info = json.loads(p["run.info"])
             if not isinstance(self._run_info, dict):
                 raise ValueError("not an object")
         except ValueError:
-            fail(self, ParameterError("run_info", p["run_info"], "a JSON object"))
+            fail(self, ParameterError("run.info", p["run.info"], "a JSON object"))
         try:
-            wanted = [parse_topic_entry(e) for e in p["topics"]]
+            wanted = [parse_topic_entry(e) for e in p["record.topics"]]
         except ValueError as exc:
-            fail(self, ParameterError("topics", list(p["topics"]), f"'/name[:pkg/msg/Type]' ({exc})"))
+            fail(self, ParameterError("record.topics", list(p["record.topics"]), f"'/name[:pkg/msg/Type]' ({exc})"))
         scenario_text = None
-        if p["scenario_file"]:
+        if p["run.scenario_file"]:
             try:
-                scenario_text = Path(p["scenario_file"]).read_bytes()
+                scenario_text = Path(p["run.scenario_file"]).read_bytes()
             except OSError as exc:
-                fail(self, ParameterError("scenario_file", p["scenario_file"],
+                fail(self, ParameterError("run.scenario_file", p["run.scenario_file"],
                                           f"a readable file ({exc.strerror})"))
-        folder = p["output_dir"] or datetime.now().strftime("ulpes_bag_%Y%m%d_%H%M%S")
+        folder = p["bag.output_dir"] or datetime.now().strftime("ulpes_bag_%Y%m%d_%H%M%S")
         try:
-            self._bag = BagWriter(folder, chunk_size=p["chunk_size"],
-                                  compression=p["compression"])
+            self._bag = BagWriter(folder, chunk_size=p["bag.chunk_size"],
+                                  compression=p["bag.compression"])
         except (BagExistsError, OSError) as exc:
-            fail(self, ParameterError("output_dir", folder, f"a new bag folder ({exc})"))
+            fail(self, ParameterError("bag.output_dir", folder, f"a new bag folder ({exc})"))
         self._store_run_info(scenario_text)
         self._sink = BagSink(self._bag)
         self._sink.start()
@@ -184,8 +192,8 @@ class Recorder(Node):
                 self._record(name, type_name)
         # Wall-time timer (the node runs on /clock): discovery, QoS adaptation, and a regular
         # return to Python so that our signal handler runs even while no message arrives.
-        self._discover_all = p["discovery_period"] > 0
-        self._discovery = self.create_timer(p["discovery_period"] or 0.5, self._discover,
+        self._discover_all = p["record.discovery_period"] > 0
+        self._discovery = self.create_timer(p["record.discovery_period"] or 0.5, self._discover,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()
         self._ready_publisher = None
@@ -195,18 +203,18 @@ class Recorder(Node):
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"recording {len(self._recordings)} topics to {self._bag.folder} "
-            f"(chunks {p['chunk_size']} B, {p['compression']}; "
-            f"discovery {'every %g s' % p['discovery_period'] if self._discover_all else 'off'})")
+            f"(chunks {p['bag.chunk_size']} B, {p['bag.compression']}; "
+            f"discovery {'every %g s' % p['record.discovery_period'] if self._discover_all else 'off'})")
 
     # --- bag content -------------------------------------------------------------------------
     def _store_run_info(self, scenario_text: bytes | None) -> None:
         p = self._params
         info = {"recorder": f"ulpes_record {__version__}",
-                "scenario_name": p["scenario_name"], "scenario_file": p["scenario_file"],
+                "scenario_name": p["run.scenario_name"], "scenario_file": p["run.scenario_file"],
                 "started_at": datetime.now().astimezone().isoformat(timespec="seconds")}
         for key, value in self._run_info.items():
             info[str(key)] = value if isinstance(value, str) else json.dumps(value)
-        info["run_info"] = p["run_info"]
+        info["run_info"] = p["run.info"]
         self._bag.add_metadata("ulpes_sim.run", info)
         self._bag.set_custom_data({k: info[k] for k in ("scenario_name", "law", "seed")
                                    if k in info})

@@ -5,7 +5,7 @@ It owns time. Lock-step mode (default), step k:
   2. wait for the ``JointTorqueCommand`` stamped t_k and, while a publisher of it exists, the
      ``AssistReference`` stamped t_k (the patient's muscle model follows its θ_d);
   3. apply them (saturated, 2.4), publish ``Interaction`` (stamp t_k), integrate one Δ.
-A command missing after ``command_timeout`` wall seconds is a deadline miss: the safe command
+A command missing after ``command.timeout`` wall seconds is a deadline miss: the safe command
 (zero motor torque) is applied, the miss counted and logged. A bad command (NaN/Inf, wrong size)
 for the pending step is rejected, counted, and the safe command used; one whose stamp answers no
 pending step is rejected and counted. Real-time mode steps on a wall-clock timer with the latest
@@ -28,22 +28,24 @@ from sensor_msgs.msg import JointState
 from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount
 from ulpes_common.node_runtime import main_for, request_shutdown
+from ulpes_common.outcome import EXIT_DEADLINE, EXIT_DIVERGED, EXIT_FAILED, report
 from ulpes_common.paramspec import ParamSpec
-from ulpes_common.ros_params import declare_parameters
+from ulpes_common.ros_params import declare_parameters, refuse_undeclared
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
 from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant, PlantDiverged
-
-EXIT_DIVERGED = 3
 
 #: Parameters of the node's plumbing (the physics parameters are PLANT_PARAMS).
 NODE_PARAMS = (
     ParamSpec("mode", "lockstep", "lockstep: wait for each step's command; realtime: pace to the "
               "wall clock and use the latest command", choices=("lockstep", "realtime")),
     ParamSpec("duration", 40.0, "sim time after which the run ends (0 = never)", "s", low=0.0),
-    ParamSpec("command_timeout", 2.0, "wall time to wait for a step's command before applying "
+    ParamSpec("command.timeout", 2.0, "wall time to wait for a step's command before applying "
               "the safe command (lock-step)", "s", low=0.0, low_open=True),
-    ParamSpec("on_timeout", "continue", "after a deadline miss: continue with the safe command, "
+    ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe command, "
               "or stop the run", choices=("continue", "stop")),
+    ParamSpec("command.reject_above", 1e6, "a command with |effort| above this is rejected as "
+              "implausible (counted, safe command used); below it, it is saturated to "
+              "exo.torque_limit (2.4)", "N*m", low=0.0, low_open=True),
     ParamSpec("startup.wait_for_publishers", (topics.TORQUE_COMMAND,),
               "topics that must have a publisher before step 0 is published"),
     ParamSpec("startup.timeout", 60.0, "wall time to wait for the start-up condition", "s",
@@ -51,10 +53,14 @@ NODE_PARAMS = (
     ParamSpec("seed", 0, "seed of the plant's random draws (Case 3 masses, noise, initial pose)",
               low=0, high=2**31 - 1),
     ParamSpec("gui", False, "open the pybullet GUI window"),
-    ParamSpec("diagnostics_period", 1.0, "sim time between /diagnostics summaries", "s",
+    ParamSpec("diagnostics.period", 1.0, "sim time between /diagnostics summaries", "s",
               low=0.0, low_open=True),
     ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
 )
+
+#: Old names of renamed parameters -> their names now (refused with that hint).
+RENAMED_PARAMS = {"command_timeout": "command.timeout", "on_timeout": "command.on_timeout",
+                  "diagnostics_period": "diagnostics.period"}
 
 _WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling
 
@@ -63,9 +69,11 @@ class PlantNode(Node):
     def __init__(self):
         super().__init__("plant")
         p = declare_parameters(self, NODE_PARAMS + PLANT_PARAMS)
+        refuse_undeclared(self, RENAMED_PARAMS)
+        self._reject_above = p["command.reject_above"]
         self.executor_kind = p["executor"]
-        self._mode, self._timeout, self._stop_on_miss = (p["mode"], p["command_timeout"],
-                                                         p["on_timeout"] == "stop")
+        self._mode, self._timeout, self._stop_on_miss = (p["mode"], p["command.timeout"],
+                                                         p["command.on_timeout"] == "stop")
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._startup_timeout = p["startup.timeout"]
         plant_params = {s.name: p[s.name] for s in PLANT_PARAMS}
@@ -77,16 +85,25 @@ class PlantNode(Node):
         self._dt_ns = int(round(self.plant.dt * 1e9))
         self._end_step = (int(round(p["duration"] / self.plant.dt)) if p["duration"] > 0
                           else None)
-        self._diag_every = max(1, int(round(p["diagnostics_period"] / self.plant.dt)))
+        self._diag_every = max(1, int(round(p["diagnostics.period"] / self.plant.dt)))
 
-        qos = topics.graph_qos()
+        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
         self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos)
         self._pub_exo = self.create_publisher(JointState, topics.EXO_JOINT_STATES, qos)
         self._pub_patient = self.create_publisher(JointState, topics.PATIENT_JOINT_STATES, qos)
         self._pub_interaction = self.create_publisher(Interaction, topics.INTERACTION, qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos)
-        self.create_subscription(JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, qos)
-        self.create_subscription(AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
+        self._sub_command = self.create_subscription(
+            JointTorqueCommand, topics.TORQUE_COMMAND, self._on_command, sub_qos)
+        self._sub_reference = self.create_subscription(
+            AssistReference, topics.ASSIST_REFERENCE, self._on_reference, sub_qos)
+        # Start-up: our readers must have matched the named topics' writers, and our step-0
+        # writers every reader of the graph (volatile readers get nothing sent before that).
+        self._own_readers = {topics.TORQUE_COMMAND: self._sub_command,
+                             topics.ASSIST_REFERENCE: self._sub_reference}
+        self._step_writers = {topics.CLOCK: self._pub_clock, topics.EXO_JOINT_STATES: self._pub_exo,
+                              topics.PATIENT_JOINT_STATES: self._pub_patient,
+                              topics.INTERACTION: self._pub_interaction}
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
 
@@ -159,7 +176,8 @@ class PlantNode(Node):
             # stop the run cleanly, state restored, recording intact.
             self.get_logger().error(f"plant diverged at step {self._step} "
                                     f"(t = {self._step * self.plant.dt:.3f} s): {exc}")
-            self._finish(code=EXIT_DIVERGED, reason="plant diverged")
+            self._finish(code=EXIT_DIVERGED, reason=f"plant diverged at t = "
+                         f"{self._step * self.plant.dt:.3f} s sim: {exc}")
             return
         msg = self._interaction_msg
         topics.ns_to_stamp(self._stamp_ns(), msg.header.stamp)
@@ -193,6 +211,8 @@ class PlantNode(Node):
         time.sleep(0.2)
         wall = time.monotonic() - (self._t_run_wall or self._t_start_wall)
         sim = self._step * self.plant.dt
+        if code:
+            report(self.get_name(), code, reason)
         self.get_logger().info(
             f"run finished ({reason}): {self._step} steps = {sim:.3f} s sim in {wall:.1f} s wall "
             f"(real-time factor {sim / wall if wall > 0 else 0:.2f}); " + ", ".join(
@@ -223,8 +243,10 @@ class PlantNode(Node):
             return
         if self._command is not None:
             return  # duplicate answer to this step: the first one counts
-        if len(effort) != 2 or not all(math.isfinite(v) for v in effort):
-            self._reject(f"step {self._step}: effort {list(effort)} must be 2 finite values")
+        if len(effort) != 2 or not all(math.isfinite(v) and abs(v) <= self._reject_above
+                                       for v in effort):
+            self._reject(f"step {self._step}: effort {list(effort)} must be 2 finite values of "
+                         f"at most {self._reject_above:g} N*m")
             self._advance(None)
             return
         self._command = (float(effort[0]), float(effort[1]))
@@ -242,12 +264,25 @@ class PlantNode(Node):
             return
         self._advance(self._command)
 
+    def _startup_missing(self) -> list[str]:
+        """What step 0 still waits for: publishers of the start-up topics (matched by our reader
+        where we have one), and readers of our per-step topics that our writer has not matched."""
+        missing = []
+        for t in self._startup_topics:
+            reader = self._own_readers.get(t)
+            matched = reader.get_publisher_count() if reader is not None else self.count_publishers(t)
+            if matched == 0:
+                missing.append(f"no publisher on {t}")
+        missing += [f"a reader of {t} not matched yet"
+                    for t in topics.unmatched_readers(self, self._step_writers)]
+        return missing
+
     # ----- timers ---------------------------------------------------------------------------
     def _on_watchdog(self) -> None:
         if self._finished:
             return
         if not self._running:
-            missing = [t for t in self._startup_topics if self.count_publishers(t) == 0]
+            missing = self._startup_missing()
             if not missing:
                 self._running = True
                 self._t_run_wall = time.monotonic()
@@ -255,9 +290,10 @@ class PlantNode(Node):
                 self.get_logger().info("start-up condition met: publishing step 0")
                 self._publish_state()
             elif time.monotonic() - self._t_start_wall > self._startup_timeout:
-                self.get_logger().error(f"no publisher on {missing} after "
-                                        f"{self._startup_timeout:g} s; giving up")
-                self._finish(code=1, reason="start-up timeout")
+                self.get_logger().error(f"start-up condition not met after "
+                                        f"{self._startup_timeout:g} s ({'; '.join(missing)}); "
+                                        f"giving up")
+                self._finish(code=EXIT_FAILED, reason="start-up timeout: " + "; ".join(missing))
             return
         if self._mode == "lockstep" and time.monotonic() > self._deadline:
             self.counters["deadline_misses"] += 1
@@ -266,7 +302,8 @@ class PlantNode(Node):
                 f"no command within {self._timeout:g} s; safe command applied",
                 throttle_duration_sec=1.0)
             if self._stop_on_miss:
-                self._finish(code=1, reason="deadline miss (on_timeout = stop)")
+                self._finish(code=EXIT_DEADLINE,
+                             reason="deadline miss (command.on_timeout = stop)")
                 return
             if self._reference is None:
                 self._reference_publishers.refresh()
@@ -276,8 +313,10 @@ class PlantNode(Node):
         if not self._running or self._finished:
             return
         cmd = self._latest_command
-        if cmd is not None and (len(cmd) != 2 or not all(math.isfinite(v) for v in cmd)):
-            self._reject(f"step {self._step}: effort {list(cmd)} must be 2 finite values")
+        if cmd is not None and (len(cmd) != 2 or not all(
+                math.isfinite(v) and abs(v) <= self._reject_above for v in cmd)):
+            self._reject(f"step {self._step}: effort {list(cmd)} must be 2 finite values of "
+                         f"at most {self._reject_above:g} N*m")
             cmd = None
         self._advance(None if cmd is None else (float(cmd[0]), float(cmd[1])))
 

@@ -16,7 +16,10 @@ register it by name::
             return self.output(inputs, tau)
 
 Once the module defining it is imported, ``law: my_pd`` is a valid inner-loop parameter and its
-``PARAMS`` are part of the inner-loop parameter table.
+``PARAMS`` are part of the inner-loop parameter table. The inner loop imports it for you when it is
+named in its parameter ``laws.modules`` (a module name on the Python path or a ``.py`` file) or
+offered by an installed package in the entry-point group ``ulpes_control.laws``
+(:func:`load_laws`).
 
 Per-joint values are tuples of floats, [shoulder, elbow]; laws return the *unsaturated* torque
 tau_c; the inner loop saturates it (2.4) and runs the auxiliary system (3.13).
@@ -63,8 +66,8 @@ class LawContext:
         """From validated CONTEXT_PARAMS values (runs the funnel cross-checks)."""
         check_funnel_params(values)
         lower, upper = funnels_from_params(values)
-        return cls(alpha=values["alpha"], control_period=values["tde_delay"],
-                   torque_limit=tuple(values["torque_limit"]),
+        return cls(alpha=values["tde.alpha"], control_period=values["tde.delay"],
+                   torque_limit=tuple(values["model.torque_limit"]),
                    funnel_lower=lower, funnel_upper=upper,
                    barrier_clip=values["funnel.barrier_clip"],
                    shifting=shifting_from_params(values), phi=tuple(values["auxiliary.phi"]))
@@ -120,8 +123,10 @@ class ControlLaw:
     """Base class of inner-loop control laws (see the module docstring for how to add one).
 
     ``USES_AUXILIARY``: True if tau_c depends on the auxiliary state q; the law then implements
-    ``torque_given_auxiliary(joint, q)`` so the auxiliary system can be integrated on substeps
-    with tau_v(q) re-evaluated (ERRATA (3.13))."""
+    ``torque_given_auxiliary(joint, auxiliary, velocity_change)`` so the auxiliary system (3.13)
+    can be integrated on substeps with tau_v(q) re-evaluated (ERRATA (3.13)): the inner loop
+    calls it after ``update`` with the auxiliary state of a substep and the change of the error
+    rate e' predicted by the ultra-local model since that update."""
 
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
@@ -138,8 +143,11 @@ class ControlLaw:
     def update(self, inputs: LawInputs) -> LawOutput:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def torque_given_auxiliary(self, joint: int, auxiliary: float) -> float:
-        """tau_v of ``joint`` for the last update's inputs but auxiliary state ``auxiliary``."""
+    def torque_given_auxiliary(self, joint: int, auxiliary: float,
+                               velocity_change: float = 0.0) -> float:
+        """tau_v of ``joint`` for the last update's inputs but auxiliary state ``auxiliary`` (q of
+        (3.13)) and error rate e' + ``velocity_change`` (rad/s). Only called when
+        ``USES_AUXILIARY`` is True; a law may ignore ``velocity_change``."""
         raise NotImplementedError(f"{type(self).__name__} does not use the auxiliary state")
 
     # helpers for subclasses
@@ -183,6 +191,63 @@ def register_law(name: str):
         _REGISTRY[name] = cls
         return cls
     return decorate
+
+
+#: Entry-point group through which an installed package offers laws: each entry point names a
+#: module (or a ControlLaw class) whose import registers them, e.g. in its pyproject.toml
+#: ``[project.entry-points."ulpes_control.laws"] my_pd = "my_pkg.my_pd"``.
+ENTRY_POINT_GROUP = "ulpes_control.laws"
+_loaded_entry_points = {"done": False}
+_loaded_modules: dict[str, object] = {}
+
+
+def load_entry_point_laws() -> list[str]:
+    """Import every module of the ``ulpes_control.laws`` entry-point group (once); returns the
+    entry points that failed, each as "name: error" (a broken plug-in must not hide the others)."""
+    if _loaded_entry_points["done"]:
+        return []
+    _loaded_entry_points["done"] = True
+    from importlib.metadata import entry_points
+    failed = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            ep.load()
+        except Exception as exc:  # noqa: BLE001  (report, do not crash every user of laws)
+            failed.append(f"{ep.name} ({ep.value}): {type(exc).__name__}: {exc}")
+    return failed
+
+
+def load_laws(modules=()) -> None:
+    """Make user laws available: the entry-point group's, and ``modules`` (the inner loop's
+    ``laws.modules``: importable module names like ``my_pkg.my_law``, or paths of ``.py`` files).
+    A module that cannot be imported raises ParameterError naming ``laws.modules``."""
+    import importlib
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    load_entry_point_laws()
+    for entry in modules:
+        if not entry or entry in _loaded_modules:
+            continue
+        try:
+            if entry.endswith(".py"):
+                path = Path(entry).expanduser().resolve()
+                if not path.is_file():
+                    raise FileNotFoundError(f"no such file {path}")
+                name = f"ulpes_user_law_{path.stem}"
+                spec = importlib.util.spec_from_file_location(name, path)
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[name] = module
+                spec.loader.exec_module(module)
+            else:
+                module = importlib.import_module(entry)
+        except ParameterError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise ParameterError("laws.modules", entry, "importable modules or .py files that "
+                                 f"register laws ({type(exc).__name__}: {exc})") from None
+        _loaded_modules[entry] = module
 
 
 def available_laws() -> tuple[str, ...]:
