@@ -20,8 +20,8 @@ class ParameterError(ValueError):
 
     def __init__(self, name: str, value: Any, allowed: str, unknown: bool = False):
         self.name, self.value, self.allowed, self.unknown = name, value, allowed, unknown
-        if unknown:  # an undeclared name: the node would silently ignore it
-            super().__init__(f"unknown parameter '{name}': {allowed.replace('a declared parameter name', 'not declared', 1)}")
+        if unknown:  # an undeclared name: rclpy would silently ignore it
+            super().__init__(f"unknown parameter '{name}'{allowed}: not declared by the node")
         else:
             super().__init__(f"parameter '{name}' = {value!r} is invalid: allowed {allowed}")
 
@@ -163,8 +163,7 @@ def unknown_name_error(name: str, value: Any, known: Iterable[str],
                        renamed: Mapping[str, str] | None = None) -> "ParameterError":
     """ParameterError for an undeclared name, with :func:`unknown_name_hint`."""
     hint = unknown_name_hint(name, known, renamed)
-    return ParameterError(name, value, "a declared parameter name" + (f" ({hint})" if hint else ""),
-                          unknown=True)
+    return ParameterError(name, value, f" ({hint})" if hint else "", unknown=True)
 
 
 def require(condition: bool, name: str, value: Any, allowed: str) -> None:

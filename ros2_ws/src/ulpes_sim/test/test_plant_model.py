@@ -416,7 +416,7 @@ def test_bad_parameters_raise_parameter_error_naming_the_parameter(params, name)
     with pytest.raises(ParameterError) as err:
         Plant(params)
     assert err.value.name == name
-    assert name in str(err.value) and "allowed" in str(err.value)
+    assert name in str(err.value) and ("allowed" in str(err.value) or "not declared" in str(err.value))
 
 
 def test_bad_seed_raises_parameter_error():

@@ -43,7 +43,7 @@ NODE_PARAMS = (
               "the safe command (lock-step)", "s", low=0.0, low_open=True),
     ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe command, "
               "or stop the run", choices=("continue", "stop")),
-    ParamSpec("command.reject_above", 1e6, "a command with |effort| above this is rejected as "
+    ParamSpec("command.reject_above", 1e6, "a command with an effort magnitude above this is rejected as "
               "implausible (counted, safe command used); below it, it is saturated to "
               "exo.torque_limit (2.4)", "N*m", low=0.0, low_open=True),
     ParamSpec("startup.wait_for_publishers", (topics.TORQUE_COMMAND,),
