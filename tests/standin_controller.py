@@ -1,11 +1,15 @@
 """A stand-in controller for plant tests: PD to a fixed pose, answering each state by its stamp.
 
     python standin_controller.py OUT.json [--fault nan@10,stale@20,silent@30] [--kp 50 --kd 5]
+                                          [--qos graph|tutorial]
 
 Writes every exoskeleton and patient joint state it received to OUT.json when it stops (SIGINT,
 or when no state arrives for 3 s after the first). ``nan@K`` answers step K with NaN torques,
-``stale@K`` sends an answer stamped one step back before the right one, ``silent@K`` does not
-answer step K (the plant must time out).
+``inf@K`` with an infinite one, ``huge@K`` with 1e12 N*m, ``stale@K`` sends an answer stamped
+one step back before the right one, ``silent@K`` does not answer step K (the plant must time
+out). ``--qos tutorial`` creates the publisher and subscriptions exactly as the rclpy tutorials
+do (``create_publisher(T, topic, 10)``: reliable, volatile, depth 10); ``graph`` (default) uses
+the graph's QoS.
 """
 import argparse
 import json
@@ -21,12 +25,18 @@ from ulpes_msgs.msg import JointTorqueCommand
 
 
 class StandIn(Node):
-    def __init__(self, faults, kp, kd, target):
+    def __init__(self, faults, kp, kd, target, qos_kind="graph"):
         super().__init__("standin_controller")
-        qos = topics.graph_qos()
-        self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
-        self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo, qos)
-        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient, qos)
+        if qos_kind == "tutorial":  # exactly the tutorial: a plain depth, rclpy's defaults
+            self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo, 10)
+            self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient, 10)
+            self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, 10)
+        else:
+            qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
+            self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo, sub_qos)
+            self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient,
+                                     sub_qos)
+            self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
         self.faults, self.kp, self.kd, self.target = faults, kp, kd, target
         self.exo, self.patient = [], []
         self.last_rx = None
@@ -51,6 +61,10 @@ class StandIn(Node):
         cmd.header.stamp = m.header.stamp
         if fault == "nan":
             cmd.effort = [float("nan"), 0.0]
+        elif fault == "inf":
+            cmd.effort = [0.0, float("-inf")]
+        elif fault == "huge":
+            cmd.effort = [1e12, 0.0]
         else:
             cmd.effort = [self.kp * (self.target[i] - m.position[i]) - self.kd * m.velocity[i]
                           for i in range(2)]
@@ -64,10 +78,11 @@ def main():
     ap.add_argument("--kp", type=float, default=50.0)
     ap.add_argument("--kd", type=float, default=5.0)
     ap.add_argument("--target", type=float, nargs=2, default=[0.3, 1.2])
+    ap.add_argument("--qos", choices=("graph", "tutorial"), default="graph")
     a = ap.parse_args()
     faults = {int(f.split("@")[1]): f.split("@")[0] for f in a.fault.split(",") if f}
     rclpy.init()
-    node = StandIn(faults, a.kp, a.kd, a.target)
+    node = StandIn(faults, a.kp, a.kd, a.target, a.qos)
     stop = {"v": False}
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("v", True))
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("v", True))

@@ -15,7 +15,12 @@ CASES = [  # node, parameter override, text the message must contain
     ("inner_loop", "law:=pid", ["law", "one of:", "uptac"]),
     ("inner_loop", "uptac.epsilon:=0.5", ["uptac.epsilon", "0.5"]),
     ("inner_loop", "funnel.predefined_time:=-0.5", ["funnel.predefined_time", "(0, inf)"]),
-    ("recorder", "compression:=gzip", ["compression", "zstd"]),
+    ("recorder", "bag.compression:=gzip", ["bag.compression", "zstd"]),
+    # undeclared names: refused, with the new name of a renamed one or the closest declared one
+    ("inner_loop", "alpha:=2.0", ["alpha", "renamed to tde.alpha"]),
+    ("plant", "strap.stifness:=[150.0, 150.0]", ["strap.stifness", "did you mean strap.stiffness"]),
+    ("outer_loop", "time_step:=0.002", ["time_step", "renamed to model.time_step"]),
+    ("recorder", "output_dir:=x", ["output_dir", "renamed to bag.output_dir"]),
 ]
 
 
@@ -23,7 +28,7 @@ CASES = [  # node, parameter override, text the message must contain
 def test_bad_parameter_stops_node(node, override, expected, ros_env, tmp_path):
     extra = ["-p", override]
     if node == "recorder":
-        extra += ["-p", f"output_dir:={tmp_path / 'bag'}"]
+        extra += ["-p", f"bag.output_dir:={tmp_path / 'bag'}"]
     out = subprocess.run(node_command(node, ros_args=extra), env=ros_env, capture_output=True,
                          text=True, timeout=60)
     text = out.stdout + out.stderr

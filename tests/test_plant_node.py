@@ -20,9 +20,10 @@ def _plant(processes, env, *params):
     return processes.start(args, env)
 
 
-def _run(processes, env, tmp_path, name, plant_params, fault=""):
+def _run(processes, env, tmp_path, name, plant_params, fault="", qos="graph"):
     out = tmp_path / f"{name}.json"
-    ctrl = processes.start([sys.executable, STANDIN, str(out), "--fault", fault], env)
+    ctrl = processes.start([sys.executable, STANDIN, str(out), "--fault", fault, "--qos", qos],
+                           env)
     plant = _plant(processes, env, *plant_params)
     plant_log, _ = plant.communicate(timeout=120)
     assert plant.returncode == 0, plant_log
@@ -54,7 +55,7 @@ def test_lockstep_runs_are_deterministic_and_complete(processes, ros_env, tmp_pa
 
 def test_bad_commands_are_rejected_counted_and_states_stay_finite(processes, ros_env, tmp_path):
     data, log = _run(processes, ros_env, tmp_path, "faults",
-                     ["duration:=0.1", "command_timeout:=0.2"],
+                     ["duration:=0.1", "command.timeout:=0.2"],
                      fault="nan@10,stale@20,silent@30")
     assert len(data["exo"]) == 101
     assert all(math.isfinite(v) for row in data["exo"] + data["patient"] for v in row)
@@ -64,8 +65,26 @@ def test_bad_commands_are_rejected_counted_and_states_stay_finite(processes, ros
     assert "deadline miss at step 30" in log
 
 
+def test_a_tutorial_qos_controller_drives_the_plant_in_lockstep(processes, ros_env, tmp_path):
+    """A controller written like the rclpy tutorials (create_publisher(T, topic, 10): reliable,
+    volatile, depth 10; subscriptions with depth 10) is heard: 1 500 steps in lock-step, every
+    step answered, its NaN/Inf/stale/huge commands rejected and counted."""
+    faults = "nan@100,inf@400,stale@700,huge@1000"
+    data, log = _run(processes, ros_env, tmp_path, "tutorial",
+                     ["duration:=1.5", "command.timeout:=5.0"], fault=faults, qos="tutorial")
+    assert [row[0] for row in data["exo"]] == [k * 1_000_000 for k in range(1501)]
+    assert len(data["patient"]) == 1501
+    assert _counter(log, "deadline_misses") == 0  # every step answered in time: no lost step
+    assert _counter(log, "rejected_commands") == 4
+    assert "must be 2 finite values" in log and "answers no pending step" in log
+    assert all(math.isfinite(v) for row in data["exo"] + data["patient"] for v in row)
+    again, _ = _run(processes, ros_env, tmp_path, "tutorial_again",
+                    ["duration:=1.5", "command.timeout:=5.0"], fault=faults, qos="tutorial")
+    assert again == data, "two lock-step runs with a tutorial-QoS controller differ"
+
+
 def test_missing_controller_gives_timeouts_not_a_hang(processes, ros_env):
-    plant = _plant(processes, ros_env, "duration:=0.02", "command_timeout:=0.05",
+    plant = _plant(processes, ros_env, "duration:=0.02", "command.timeout:=0.05",
                    "startup.wait_for_publishers:=['']")
     t0 = time.monotonic()
     log, _ = plant.communicate(timeout=60)
@@ -75,11 +94,11 @@ def test_missing_controller_gives_timeouts_not_a_hang(processes, ros_env):
 
 
 def test_bad_parameter_stops_the_node_naming_it(ros_env):
-    args = node_command("plant", ros_args=["-p", "command_timeout:=-1.0"])
+    args = node_command("plant", ros_args=["-p", "command.timeout:=-1.0"])
     out = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     text = out.stdout + out.stderr
-    assert "command_timeout" in text and "(0, inf)" in text and "-1.0" in text
+    assert "command.timeout" in text and "(0, inf)" in text and "-1.0" in text
 
 
 def test_realtime_mode_paces_to_the_wall_clock_with_the_latest_command(processes, ros_env,

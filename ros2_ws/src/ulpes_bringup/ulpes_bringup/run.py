@@ -163,7 +163,7 @@ def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str]:
 
     code = node.poll()
     reported = read_outcome(log_dir, name) or {}
-    reason = reported.get("message") or describe_exit(code)
+    reason = reported.get("message") or f"exited: {describe_exit(code)}"
     if code == EXIT_DIVERGED:
         return "diverged", reason
     return "failed", reason

@@ -24,7 +24,7 @@ OUTCOME_DIR_ENV = "ULPES_OUTCOME_DIR"
 
 
 def describe_exit(code: int | None) -> str:
-    """``parameter error (exit status 2)``, ``killed by signal 9``, ..."""
+    """``parameter error (exit status 2)``, ``killed by signal SIGKILL``, ..."""
     if code is None:
         return "still running"
     if code < 0:

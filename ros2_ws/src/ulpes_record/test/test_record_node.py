@@ -41,6 +41,8 @@ class Recorder:
     """The recorder process; always stopped (SIGKILL of its process group) at teardown."""
 
     def __init__(self, tmp: Path, domain: int, **params):
+        from ulpes_record.recorder_node import RENAMED_PARAMS
+        params = {RENAMED_PARAMS.get(k, k): v for k, v in params.items()}  # short keyword names
         self.params_file = tmp / "recorder_params.yaml"
         self.params_file.write_text(yaml.safe_dump({"recorder": {"ros__parameters": params}}))
         self.log = open(tmp / "recorder.log", "w+")
@@ -336,11 +338,11 @@ def test_sigterm_also_closes_the_bag(tmp_path, start_recorder, ros_node):
 def test_bad_parameters_exit_2_naming_the_parameter(tmp_path, start_recorder):
     rec = start_recorder(DOMAINS["params"], output_dir=str(tmp_path / "b1"), compression="gzip")
     assert rec.wait(20) == 2
-    assert "compression" in rec.output() and "gzip" in rec.output()
+    assert "bag.compression" in rec.output() and "gzip" in rec.output()
     assert not (tmp_path / "b1").exists()
     existing = tmp_path / "b2"
     existing.mkdir()
     (existing / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
     rec = start_recorder(DOMAINS["params"], output_dir=str(existing))
     assert rec.wait(20) == 2
-    assert "output_dir" in rec.output() and "already contains a bag" in rec.output()
+    assert "bag.output_dir" in rec.output() and "already contains a bag" in rec.output()

@@ -39,7 +39,7 @@ def run_rate(steps_per_s: float, seconds: float, domain: int, workdir: Path) -> 
     bag_dir = workdir / f"bench_{int(steps_per_s)}"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     rec = subprocess.Popen([sys.executable, "-m", "ulpes_record.recorder_node", "--ros-args",
-                            "-p", f"output_dir:={bag_dir}", "-p", "use_sim_time:=true"],
+                            "-p", f"bag.output_dir:={bag_dir}", "-p", "use_sim_time:=true"],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            start_new_session=True)
     ctx = rclpy.Context()
