@@ -60,6 +60,28 @@ class Layer:
         return f"{self.label}:{line}" if line else self.label
 
 
+def _loader():
+    """PyYAML's safe loader reading numbers as rcl does: ``1e-3`` is a float (YAML 1.2), not
+    the string PyYAML's YAML 1.1 rules make of it."""
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+        list("-+0123456789"))
+    return Loader
+
+
+def load_yaml(text: str):
+    import yaml
+    return yaml.load(text, Loader=_loader())  # noqa: S506  (a SafeLoader subclass)
+
+
 def _normal_node(name: str) -> str:
     return name if name == ALL_NODES else name.lstrip("/")
 
@@ -78,7 +100,7 @@ def _key_lines(text: str) -> dict[tuple[str, str | None], int]:
 
     lines: dict = {}
     try:
-        root = yaml.compose(text)
+        root = yaml.compose(text, Loader=_loader())
     except yaml.YAMLError:
         return lines
     if not isinstance(root, yaml.MappingNode):
@@ -109,7 +131,7 @@ def parse_parameter_text(text: str, label: str) -> Layer:
     import yaml
 
     try:
-        doc = yaml.safe_load(text)
+        doc = load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         where = f"{label}:{mark.line + 1}:{mark.column + 1}" if mark else label
@@ -180,7 +202,7 @@ def parse_set(text: str) -> tuple[str, str, Any]:
         raise ScenarioError([f"--set {text}: expected NODE.PARAM=VALUE, e.g. "
                              f"plant.exo.armature=[0.5,0.5]"])
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = load_yaml(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
         raise ScenarioError([f"--set {text}: the value is not YAML "
                              f"({getattr(exc, 'problem', exc)})"]) from None

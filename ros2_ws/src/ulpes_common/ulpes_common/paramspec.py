@@ -153,6 +153,11 @@ def unknown_name_hint(name: str, known: Iterable[str],
     if renamed and name in renamed:
         return f"renamed to {renamed[name]}"
     close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+    if close:  # only the clear favourites: a typo has one, a vague name several
+        def score(k):
+            return difflib.SequenceMatcher(None, name, k).ratio()
+        best = score(close[0])
+        close = [k for k in close if score(k) >= best - 0.1]
     if not close:  # a right leaf in a wrong group: "stiffness" -> "strap.stiffness"
         leaf = name.rsplit(".", 1)[-1]
         close = sorted(k for k in known if k.rsplit(".", 1)[-1] == leaf)[:3]

@@ -245,6 +245,7 @@ def load_laws(modules=()) -> None:
         except ParameterError:
             raise
         except Exception as exc:  # noqa: BLE001
+            sys.modules.pop(f"ulpes_user_law_{Path(entry).stem}", None)
             raise ParameterError("laws.modules", entry, "importable modules or .py files that "
                                  f"register laws ({type(exc).__name__}: {exc})") from None
         _loaded_modules[entry] = module

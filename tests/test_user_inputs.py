@@ -1,0 +1,169 @@
+"""Inputs as users write them, end to end: partial scenarios, a user's law, start-up failures,
+a -p that must win over the file, and the run's status as data (issue 11)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from start_node import node_command
+
+pytestmark = pytest.mark.integration
+RUN_SIM = str(REPO / "scripts" / "run_sim.py")
+
+
+def _run_sim(env, cwd, *args, timeout=180):
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, RUN_SIM, "--quiet", "--no-plots", "--domain",
+                          env["ROS_DOMAIN_ID"], *args], env=env, cwd=cwd, capture_output=True,
+                         text=True, timeout=timeout)
+    return out.returncode, out.stdout + out.stderr, time.monotonic() - t0
+
+
+def test_a_partial_scenario_runs_on_defaults_and_writes_only_into_the_run_folder(ros_env,
+                                                                                 tmp_path):
+    part = tmp_path / "plant_only.yaml"
+    part.write_text("plant:\n  ros__parameters:\n    exo.armature: [0.8, 0.8]\n")
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    run = tmp_path / "run"
+    code, log, wall = _run_sim(ros_env, cwd, "--scenario", str(part), "--duration", "1",
+                               "--out", str(run))
+    assert code == 0, log
+    assert wall < 60, log  # never the recorder's 60 s start-up time-out
+    assert list(cwd.iterdir()) == [], "something was written outside the run folder"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "ok"
+    assert summary["metrics"]["steps"] >= 1000
+    import yaml
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    assert params["plant"]["ros__parameters"]["exo.armature"] == [0.8, 0.8]
+    assert params["inner_loop"]["ros__parameters"]["law"] == "uptac"   # the default
+    assert params["recorder"]["ros__parameters"]["bag.output_dir"] == str(run / "bag")
+
+
+def test_a_partial_scenario_with_a_bad_value_stops_at_once_naming_it(ros_env, tmp_path):
+    part = tmp_path / "bad_plant.yaml"
+    part.write_text("plant:\n  ros__parameters:\n    exo.length: [-0.3, 0.28]\n")
+    code, log, wall = _run_sim(ros_env, tmp_path, "--scenario", str(part), "--out",
+                               str(tmp_path / "run"))
+    assert code == 2, log
+    assert wall < 10, log
+    assert f"{part}:3: plant: parameter 'exo.length' = [-0.3, 0.28]" in log
+    assert "recorder" not in log and "Traceback" not in log
+    assert not (tmp_path / "run").exists() and not list(tmp_path.glob("ulpes_bag_*"))
+
+
+def test_a_misspelt_parameter_in_a_copy_of_case1_is_refused(ros_env, tmp_path):
+    text = (REPO / "scenarios" / "case1.yaml").read_text().replace(
+        "strap.stiffness: [200.0, 200.0]", "strap.stifness: [150.0, 150.0]")
+    assert "strap.stifness" in text
+    copy = tmp_path / "mine.yaml"
+    copy.write_text(text)
+    code, log, _ = _run_sim(ros_env, tmp_path, "--scenario", str(copy))
+    assert code == 2, log
+    assert "unknown parameter 'strap.stifness' (did you mean strap.stiffness?)" in log
+
+
+USER_LAW = '''
+import math
+from ulpes_common.paramspec import ParamSpec
+from ulpes_control.laws import ControlLaw, register_law
+
+
+@register_law("my_pd")
+class MyPd(ControlLaw):
+    """A PD in the ultra-local model, written to the documented ControlLaw interface."""
+    PARAMS = (ParamSpec("my_pd.kp", 400.0, "stiffness", "1/s^2", 0.0, math.inf),
+              ParamSpec("my_pd.kd", 40.0, "damping", "1/s", 0.0, math.inf))
+
+    def update(self, inputs):
+        kp, kd = self.params["my_pd.kp"], self.params["my_pd.kd"]
+        tau = [-(inputs.lumped_estimate[j] - inputs.reference_acceleration[j]
+                 + kp * (inputs.exo_position[j] - inputs.reference_position[j])
+                 + kd * (inputs.exo_velocity[j] - inputs.reference_velocity[j]))
+               / self.context.alpha for j in range(self.joints)]
+        return self.output(inputs, tau)
+'''
+
+
+def test_a_law_from_a_module_outside_the_repository_runs_and_is_recorded(ros_env, tmp_path):
+    law_file = tmp_path / "user_laws" / "my_pd.py"
+    law_file.parent.mkdir()
+    law_file.write_text(USER_LAW)
+    run = tmp_path / "run"
+    code, log, _ = _run_sim(ros_env, tmp_path, "--duration", "1", "--law", "my_pd",
+                            "--set", f"inner_loop.laws.modules=['{law_file}']",
+                            "--set", "inner_loop.my_pd.kp=900", "--out", str(run))
+    assert code == 0, log
+    from ulpes_record.bag_reader import open_bag
+    laws = {m.law for _, _, m in open_bag(run / "bag").messages(["/ulpes/inner/state"])}
+    assert laws == {"my_pd"}
+    assert json.loads((run / "summary.json").read_text())["law"] == "my_pd"
+
+
+FAILING_LAW = '''
+import os
+from ulpes_common.paramspec import ParameterError
+from ulpes_control.laws import ControlLaw, register_law
+
+
+@register_law("fails_in_node")
+class FailsInNode(ControlLaw):
+    """Passes run_sim's pre-start check, refuses to start inside the node process."""
+
+    def __init__(self, params, common):
+        super().__init__(params, common)
+        if os.environ.get("ULPES_OUTCOME_DIR"):
+            raise ParameterError("law", "fails_in_node", "a law that starts (this one refuses)")
+
+    def update(self, inputs):
+        return self.output(inputs, (0.0, 0.0))
+'''
+
+
+def test_a_node_that_exits_at_start_ends_run_sim_at_once_with_its_message(ros_env, tmp_path):
+    law_file = tmp_path / "failing_law.py"
+    law_file.write_text(FAILING_LAW)
+    run = tmp_path / "run"
+    code, log, wall = _run_sim(ros_env, tmp_path, "--duration", "5", "--law", "fails_in_node",
+                               "--set", f"inner_loop.laws.modules=['{law_file}']",
+                               "--out", str(run))
+    assert code == 1, log
+    assert wall < 30, log  # not the 60 s start-up time-out
+    assert "node 'inner_loop' failed" in log and "this one refuses" in log
+    assert "did not create its bag" not in log
+    status = json.loads((run / "summary.json").read_text())["status"]
+    assert status.startswith("failed: inner_loop: parameter error:") and "refuses" in status
+
+
+def test_a_diverged_run_has_status_diverged(ros_env, tmp_path):
+    run = tmp_path / "run"
+    code, log, _ = _run_sim(ros_env, tmp_path, "--duration", "3", "--no-record",
+                            "--set", "plant.physics.max_joint_speed=0.3", "--out", str(run))
+    assert code == 3, log
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "diverged"
+    assert "physics.max_joint_speed" in summary["diverged"]
+
+
+def test_a_command_line_override_wins_over_the_params_file(processes, ros_env):
+    args = node_command("inner_loop", REPO / "scenarios" / "case1.yaml",
+                        ["--ros-args", "-p", "law:=ipd"])
+    proc = processes.start(args, ros_env)
+    deadline = time.monotonic() + 30
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "inner loop ready" in line:
+            break
+    os.killpg(proc.pid, signal.SIGINT)
+    assert any("inner loop ready: law = ipd" in line for line in lines), "".join(lines)
