@@ -154,6 +154,7 @@ def test_ctrl_c_stops_everything_and_leaves_a_readable_bag(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, log
+    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
     assert not _graph_processes(out)
     msgs = _read_with_rosbags(out / "bag")
     n = len(msgs["/ulpes/exo/joint_states"])
@@ -176,6 +177,8 @@ def test_a_node_that_dies_is_named_and_nothing_is_left_behind(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 1, log
     assert "inner_loop" in log and "exited" in log
+    status = json.loads((out / "summary.json").read_text())["status"]
+    assert status == "failed: inner_loop: exited: killed by signal SIGKILL", status
     assert not _graph_processes(out)
     msgs = _read_with_rosbags(out / "bag")
     assert len(msgs["/ulpes/exo/joint_states"]) >= 1000
