@@ -124,7 +124,7 @@ class ControlLaw:
 
     ``USES_AUXILIARY``: True if tau_c depends on the auxiliary state q; the law then implements
     ``torque_given_auxiliary(joint, auxiliary, velocity_change)`` so the auxiliary system (3.13)
-    can be integrated on substeps with tau_v(q) re-evaluated (ERRATA (3.13)): the inner loop
+    can be integrated on substeps with tau_v(q) re-evaluated (docs/errata.md#n2): the inner loop
     calls it after ``update`` with the auxiliary state of a substep and the change of the error
     rate e' predicted by the ultra-local model since that update."""
 
