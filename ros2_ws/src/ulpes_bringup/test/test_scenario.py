@@ -61,7 +61,8 @@ def test_a_partial_file_with_a_bad_value_is_refused_naming_it(tmp_path):
     assert len(errors) == 1
     assert errors[0].startswith(f"{part}:3: plant: parameter 'exo.length' = [-0.3, 0.28]")
     assert "(0, 5] m" in errors[0]
-    inner = _write(tmp_path, "inner_only.yaml", "inner_loop:\n  ros__parameters:\n    law: pid_magic\n")
+    inner = _write(tmp_path, "inner_only.yaml",
+                   "inner_loop:\n  ros__parameters:\n    law: pid_magic\n")
     (msg,) = _errors(str(inner))
     assert "inner_loop: parameter 'law' = 'pid_magic'" in msg and "uptac" in msg
 

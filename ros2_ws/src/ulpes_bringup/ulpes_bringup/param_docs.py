@@ -50,7 +50,7 @@ NODE_PARAMETERS: dict[str, NodeParameters] = {
     "outer_loop": NodeParameters("ulpes_control/doc/outer_loop.md", (
         "ulpes_control.outer_loop_node:NODE_PARAMS", "ulpes_control.outer_loop:OUTER_LOOP_PARAMS")),
     "inner_loop": NodeParameters("ulpes_control/doc/inner_loop.md", (
-        "ulpes_control.inner_loop_node:NODE_PARAMS", "ulpes_control.inner_loop:INNER_LOOP_PARAMS")),
+        "ulpes_control.inner_loop_node:NODE_PARAMS", "ulpes_control.inner_loop:inner_loop_params")),
     "recorder": NodeParameters("ulpes_record/doc/recording.md", (
         "ulpes_record.recorder_node:PARAMETERS",)),
 }
@@ -62,9 +62,12 @@ LONG_DEFAULT = 48
 
 
 def load_table(ref: str) -> tuple[ParamSpec, ...]:
-    """The ParamSpec tuple named by ``'package.module:ATTRIBUTE'``."""
+    """The ParamSpec tuple named by ``'package.module:ATTRIBUTE'``, or returned by it when it is
+    a function (the inner loop's table depends on the laws loaded: ``inner_loop_params()``)."""
     module, _, attribute = ref.partition(":")
     table = getattr(importlib.import_module(module), attribute)
+    if callable(table):
+        table = table()
     if not all(isinstance(s, ParamSpec) for s in table):
         raise TypeError(f"{ref} is not a tuple of ParamSpec")
     return tuple(table)

@@ -25,9 +25,10 @@ is ``exo.length``).
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 ALL_NODES = "/**"
 

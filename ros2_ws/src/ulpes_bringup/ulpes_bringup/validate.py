@@ -16,8 +16,9 @@ their own checks for users who start them alone.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from ulpes_common.paramspec import ParameterError, ParamSpec, unknown_name_error
 
@@ -34,33 +35,32 @@ def graph_nodes() -> tuple[str, ...]:
     return NODE_ORDER
 
 
+#: node -> ``module:ATTRIBUTE`` of its {old name: new name} table (refused with that hint).
+RENAMED_TABLES = {"plant": "ulpes_sim.plant_node:RENAMED_PARAMS",
+                  "outer_loop": "ulpes_control.outer_loop:RENAMED_PARAMS",
+                  "inner_loop": "ulpes_control.inner_loop:RENAMED_PARAMS",
+                  "recorder": "ulpes_record.recorder_node:RENAMED_PARAMS"}
+
+
 def node_schema(node: str, values: Mapping[str, Any] | None = None
                 ) -> tuple[tuple[ParamSpec, ...], dict[str, str]]:
-    """(declared ParamSpecs, {old name: new name}) of ``node``. For the inner loop the table
-    depends on ``values['laws.modules']`` (user laws add their parameters): those modules are
-    imported first (ParameterError if one cannot be)."""
+    """(declared ParamSpecs, {old name: new name}) of ``node``, from the tables the node declares
+    (``ulpes_bringup.param_docs.NODE_PARAMETERS``, the one registry of them). For the inner loop
+    the table depends on ``values['laws.modules']`` (user laws add their parameters): those
+    modules are imported first (ParameterError if one cannot be)."""
+    import importlib
+
+    from ulpes_bringup.param_docs import NODE_PARAMETERS
+
     values = values or {}
-    if node == "plant":
-        from ulpes_sim.plant_model import PLANT_PARAMS
-        from ulpes_sim.plant_node import NODE_PARAMS, RENAMED_PARAMS
-        return NODE_PARAMS + PLANT_PARAMS, RENAMED_PARAMS
-    if node == "outer_loop":
-        from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS
-        from ulpes_control.outer_loop_node import NODE_PARAMS
-        return NODE_PARAMS + OUTER_LOOP_PARAMS, RENAMED_PARAMS
+    if node not in NODE_PARAMETERS:
+        raise KeyError(node)
     if node == "inner_loop":
-        from ulpes_control.inner_loop import LAW_MODULES_SPEC, RENAMED_PARAMS, inner_loop_params
-        from ulpes_control.inner_loop_node import NODE_PARAMS
         from ulpes_control.laws import load_laws
-        modules = values.get(LAW_MODULES_SPEC.name) or ()
-        if isinstance(modules, str):
-            modules = [modules]
-        load_laws(modules)
-        return NODE_PARAMS + inner_loop_params(), RENAMED_PARAMS
-    if node == "recorder":
-        from ulpes_record.recorder_node import PARAMETERS, RENAMED_PARAMS
-        return PARAMETERS, RENAMED_PARAMS
-    raise KeyError(node)
+        modules = values.get("laws.modules") or ()
+        load_laws([modules] if isinstance(modules, str) else modules)
+    module, _, attribute = RENAMED_TABLES[node].partition(":")
+    return NODE_PARAMETERS[node].specs(), dict(getattr(importlib.import_module(module), attribute))
 
 
 def _coerce(spec: ParamSpec, value: Any) -> Any:
@@ -122,8 +122,9 @@ def check(values: Mapping[str, Mapping[str, Any]], origin: Mapping[tuple[str, st
         if node != ALL_NODES and node not in nodes:
             close = difflib.get_close_matches(node, nodes, n=1, cutoff=0.5)
             first = next((origin[k] for k in origin if k[0] == node), "<parameters>")
+            hint = f"did you mean {close[0]}?" if close else "or /** for all"
             errors.append(f"{first}: unknown node section '{node}' (the graph's nodes: "
-                          f"{', '.join(nodes)}; {'did you mean ' + close[0] + '?' if close else 'or /** for all'})")
+                          f"{', '.join(nodes)}; {hint})")
     everyone = dict(values.get(ALL_NODES, {}))
     for node in nodes:
         given = dict(values.get(node, {}))
@@ -132,9 +133,7 @@ def check(values: Mapping[str, Mapping[str, Any]], origin: Mapping[tuple[str, st
             specs, renamed = node_schema(node, merged)
         except ParameterError as exc:  # a law module that cannot be imported
             errors.append(f"{where(node, exc.name)}: {node}: {exc}")
-            from ulpes_control.inner_loop import RENAMED_PARAMS, inner_loop_params
-            from ulpes_control.inner_loop_node import NODE_PARAMS
-            specs, renamed = NODE_PARAMS + inner_loop_params(), RENAMED_PARAMS
+            specs, renamed = node_schema(node, {})
             merged.pop("law", None)  # its choices are unknown without the module
             given.pop("law", None)
         specs = specs + RCLPY_PARAMS
@@ -221,7 +220,7 @@ def model_differences(values: Mapping[str, Mapping[str, Any]]) -> list[str]:
 
 def _differs(a, b) -> bool:
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) != len(b) or any(_differs(x, y) for x, y in zip(a, b))
+        return len(a) != len(b) or any(_differs(x, y) for x, y in zip(a, b, strict=True))
     try:
         return abs(float(a) - float(b)) > 1e-12 * max(1.0, abs(float(b)))
     except (TypeError, ValueError):

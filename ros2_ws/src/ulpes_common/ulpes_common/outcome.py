@@ -1,8 +1,8 @@
 """How a node's process ended, as data: exit codes with fixed meanings and an outcome record.
 
 run_sim (or any supervisor) learns a node's outcome from its exit code and, when the environment
-variable ``ULPES_OUTCOME_DIR`` names a folder, from ``<folder>/<node>.outcome.json`` that the node writes
-as it stops (``{"node", "code", "status", "message"}``), never from log text. No rclpy here.
+variable ``ULPES_OUTCOME_DIR`` names a folder, from ``<folder>/<node>.outcome.json`` that the
+node writes as it stops (``{"node", "code", "status", "message"}``), never from log text. No rclpy here.
 """
 from __future__ import annotations
 

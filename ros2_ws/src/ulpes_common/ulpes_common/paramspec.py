@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import difflib
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 
 class ParameterError(ValueError):
@@ -165,7 +166,7 @@ def unknown_name_hint(name: str, known: Iterable[str],
 
 
 def unknown_name_error(name: str, value: Any, known: Iterable[str],
-                       renamed: Mapping[str, str] | None = None) -> "ParameterError":
+                       renamed: Mapping[str, str] | None = None) -> ParameterError:
     """ParameterError for an undeclared name, with :func:`unknown_name_hint`."""
     hint = unknown_name_hint(name, known, renamed)
     return ParameterError(name, value, f" ({hint})" if hint else "", unknown=True)

@@ -8,7 +8,8 @@ and stops the node with exit status 2.
 """
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
@@ -79,6 +80,14 @@ def declare_parameters(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         except Exception as exc:  # rclpy's own type errors: report them the same way
             fail(node, ParameterError(spec.name, getattr(exc, "args", [exc])[0], spec.allowed()))
     return values
+
+
+def override_value(node, name: str, default: Any = None) -> Any:
+    """The value a params file or ``-p`` gives ``name`` before it is declared (the inner loop
+    needs ``laws.modules`` to know the rest of its table); a single string counts as a list."""
+    param = node._parameter_overrides.get(name)  # noqa: SLF001
+    value = default if param is None or param.value is None else param.value
+    return [value] if isinstance(value, str) else value
 
 
 def refuse_undeclared(node, renamed: Mapping[str, str] | None = None) -> None:

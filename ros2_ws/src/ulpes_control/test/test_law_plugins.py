@@ -1,6 +1,5 @@
 """A user's law, written to the documented interface in a module outside the package, runs in
 the inner loop: loaded from a .py path, a module name, or an entry point."""
-import sys
 import textwrap
 
 import pytest
@@ -36,9 +35,21 @@ class AuxPd(ControlLaw):
         e_rate = i.exo_velocity[joint] - i.reference_velocity[joint] + velocity_change
         a = self.context.alpha
         return -(i.lumped_estimate[joint] - i.reference_acceleration[joint]
-                 + self.params["{name}.kp"] * e + self.params["{name}.kd"] * (e_rate - a * auxiliary)
+                 + self.params["{name}.kp"] * e
+                 + self.params["{name}.kd"] * (e_rate - a * auxiliary)
                  ) / a
 '''
+
+
+@pytest.fixture(autouse=True)
+def _restore_registry():
+    """Each test's laws leave with it (other tests and the generated docs see the built-ins)."""
+    registry, loaded = dict(laws_base._REGISTRY), dict(laws_base._loaded_modules)
+    yield
+    laws_base._REGISTRY.clear()
+    laws_base._REGISTRY.update(registry)
+    laws_base._loaded_modules.clear()
+    laws_base._loaded_modules.update(loaded)
 
 
 def _module(tmp_path, name):
@@ -72,7 +83,7 @@ def test_a_law_from_a_file_outside_the_package_runs_in_the_inner_loop(tmp_path):
     assert out.law == "user_aux_pd"
     law_cls = type(ctrl.law)
     assert law_cls.calls and any(v != 0.0 for _, _, v in law_cls.calls)  # 3-argument calls
-    assert all(abs(t) <= lim for t, lim in zip(out.torque_saturated, (20.0, 10.0)))
+    assert all(abs(t) <= lim for t, lim in zip(out.torque_saturated, (20.0, 10.0), strict=True))
 
 
 def test_a_law_module_by_name_on_the_python_path(tmp_path, monkeypatch):

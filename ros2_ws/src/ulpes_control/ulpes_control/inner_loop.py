@@ -53,7 +53,8 @@ LAW_MODULES_SPEC = ParamSpec(
 def inner_loop_params() -> tuple[ParamSpec, ...]:
     """The inner-loop node's parameter table for the laws registered *now* (user laws included
     once their module is imported, see ``laws.load_laws``)."""
-    return ((law_spec(), LAW_MODULES_SPEC, ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC) + ADMITTANCE_PARAMS
+    return ((law_spec(), LAW_MODULES_SPEC, ALPHA_SPEC, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC)
+            + ADMITTANCE_PARAMS
             + FUNNEL_PARAMS + SHIFTING_PARAMS + AUXILIARY_PARAMS + all_law_params())
 
 
@@ -113,7 +114,8 @@ class InnerLoopController:
         self.context = LawContext.from_params(values)
         cls = law_class(self.law_name)
         self.law = cls({k: values[k] for k in (s.name for s in cls.PARAMS)}, self.context)
-        self.admittance = AdmittanceFilter(values["model.strap_stiffness"], values["model.strap_damping"])
+        self.admittance = AdmittanceFilter(values["model.strap_stiffness"],
+                                           values["model.strap_damping"])
         self.tde = TimeDelayEstimator(values["tde.alpha"], values["tde.delay"], JOINTS)
         self.auxiliary = AuxiliarySystem(values["auxiliary.phi"], values["model.torque_limit"],
                                          values["auxiliary.substeps"])

@@ -15,7 +15,7 @@ from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import main_for
 from ulpes_common.paramspec import ParamSpec
-from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
+from ulpes_common.ros_params import declare_parameters, fail, override_value, refuse_undeclared
 from ulpes_control.inner_loop import (LAW_MODULES_SPEC, RENAMED_PARAMS, InnerLoopController,
                                       inner_loop_params)
 from ulpes_control.laws import load_laws
@@ -35,17 +35,15 @@ class InnerLoopNode(Node):
     def __init__(self):
         super().__init__("inner_loop")
         # The law modules first: the laws they register decide the rest of the table.
-        modules = declare_parameters(self, (LAW_MODULES_SPEC,))[LAW_MODULES_SPEC.name]
         try:
-            load_laws(modules)
+            load_laws(override_value(self, LAW_MODULES_SPEC.name, ()))
         except ValueError as exc:  # ParameterError naming laws.modules
             fail(self, exc)
-        specs = tuple(s for s in inner_loop_params() if s.name != LAW_MODULES_SPEC.name)
-        p = declare_parameters(self, NODE_PARAMS + specs)
+        p = declare_parameters(self, NODE_PARAMS + inner_loop_params())
         refuse_undeclared(self, RENAMED_PARAMS)
         self.executor_kind = p["executor"]
         try:
-            self.controller = InnerLoopController({s.name: p[s.name] for s in specs})
+            self.controller = InnerLoopController({s.name: p[s.name] for s in inner_loop_params()})
         except ValueError as exc:
             fail(self, exc)
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]

@@ -270,7 +270,8 @@ class PlantNode(Node):
         missing = []
         for t in self._startup_topics:
             reader = self._own_readers.get(t)
-            matched = reader.get_publisher_count() if reader is not None else self.count_publishers(t)
+            matched = (reader.get_publisher_count() if reader is not None
+                       else self.count_publishers(t))
             if matched == 0:
                 missing.append(f"no publisher on {t}")
         missing += [f"a reader of {t} not matched yet"

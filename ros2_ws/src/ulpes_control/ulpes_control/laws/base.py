@@ -28,14 +28,20 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 from ulpes_common.paramspec import ParameterError, ParamSpec, validate
-
-from ulpes_control.funnels import (FUNNEL_PARAMS, SHIFTING_PARAMS, PerformanceFunnel,
-                                   ShiftingFunction, check_funnel_params, funnels_from_params,
-                                   shifting_from_params)
+from ulpes_control.funnels import (
+    FUNNEL_PARAMS,
+    SHIFTING_PARAMS,
+    PerformanceFunnel,
+    ShiftingFunction,
+    check_funnel_params,
+    funnels_from_params,
+    shifting_from_params,
+)
 from ulpes_control.tde import ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC
 
 Pair = tuple  # per-joint tuple of floats
@@ -62,7 +68,7 @@ class LawContext:
     phi: tuple[float, ...]
 
     @classmethod
-    def from_params(cls, values: Mapping[str, Any]) -> "LawContext":
+    def from_params(cls, values: Mapping[str, Any]) -> LawContext:
         """From validated CONTEXT_PARAMS values (runs the funnel cross-checks)."""
         check_funnel_params(values)
         lower, upper = funnels_from_params(values)
@@ -116,7 +122,7 @@ class LawOutput:
 
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
-_REGISTRY: dict[str, type["ControlLaw"]] = {}
+_REGISTRY: dict[str, type[ControlLaw]] = {}
 
 
 class ControlLaw:
