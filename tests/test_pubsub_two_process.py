@@ -34,8 +34,9 @@ from ulpes_msgs.msg import JointTorqueCommand
 rclpy.init()
 node = rclpy.create_node("test_subscriber")
 got = []
-from ulpes_common.topics import graph_qos
-node.create_subscription(JointTorqueCommand, "/ulpes/test/command", got.append, graph_qos(100))
+from ulpes_common.topics import graph_qos, subscription_qos
+qos = {"graph": graph_qos(100), "volatile": subscription_qos(100), "tutorial": 10}[sys.argv[1]]
+node.create_subscription(JointTorqueCommand, "/ulpes/test/command", got.append, qos)
 deadline = time.monotonic() + 20
 while len(got) < 20 and time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -45,8 +46,11 @@ rclpy.shutdown()
 """
 
 
-def test_two_processes_exchange_joint_torque_command(processes, ros_env):
-    sub = processes.start([sys.executable, "-c", SUBSCRIBER], ros_env)
+@pytest.mark.parametrize("sub_qos", ["graph", "volatile", "tutorial"])
+def test_two_processes_exchange_joint_torque_command(processes, ros_env, sub_qos):
+    """The graph's transient-local publisher reaches a transient-local, the graph's volatile and
+    a tutorial (depth 10) subscriber alike, losing nothing: it publishes only once matched."""
+    sub = processes.start([sys.executable, "-c", SUBSCRIBER, sub_qos], ros_env)
     pub = processes.start([sys.executable, "-c", PUBLISHER], ros_env)
     out, _ = sub.communicate(timeout=40)
     pub.wait(timeout=20)
@@ -61,7 +65,7 @@ def test_two_processes_exchange_joint_torque_command(processes, ros_env):
 def test_other_domain_sees_nothing(processes, ros_env):
     other = dict(ros_env, ROS_DOMAIN_ID=str(int(ros_env["ROS_DOMAIN_ID"]) + 1))
     listener = SUBSCRIBER.replace("time.monotonic() + 20", "time.monotonic() + 3")
-    sub = processes.start([sys.executable, "-c", listener], other)
+    sub = processes.start([sys.executable, "-c", listener, "graph"], other)
     pub = processes.start([sys.executable, "-c", PUBLISHER.replace("+ 20", "+ 3")], ros_env)
     out, _ = sub.communicate(timeout=30)
     pub.wait(timeout=30)
