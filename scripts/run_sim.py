@@ -1,13 +1,18 @@
 #!/usr/bin/env python3
 """Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save a summary.
 
-    python3 scripts/run_sim.py [--scenario case1|case2i|case2ii|case3|FILE.yaml] [--law uptac]
+    python3 scripts/run_sim.py [--scenario case1|case2i|case2ii|case3|FILE.yaml] [--law NAME]
+                               [--params FILE ...] [--set NODE.PARAM=VALUE ...]
                                [--duration 40] [--seed 0] [--out DIR] [--gui] [--no-record]
+
+The parameters (scenario, overlays, --set, defaults) are checked against every node's declared
+schema before anything starts: every error is listed with file, line and key (exit status 2).
 
 Starts the recorder, outer-loop, inner-loop and plant nodes as separate processes on a private
 ROS_DOMAIN_ID with localhost-only discovery, shows progress (sim time, real-time factor), stops
 when the scenario's duration is reached and shuts every node down. Ctrl-C or a node that dies
-stops the whole graph (a dead node is reported with its last log lines; exit status 1). Writes
+stops the whole graph (a dead node is reported with its own message and last log lines; exit
+status 1; 3 when the plant's divergence guard stopped the run). Writes
 into the run folder: ``params.yaml`` (the effective parameters), ``bag/`` (rosbag2-style MCAP),
 ``logs/<node>.log``, ``summary.json`` and ``plots/*.png``.
 """

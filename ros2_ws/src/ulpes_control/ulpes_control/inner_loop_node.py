@@ -4,6 +4,10 @@ Step k is answered once the exoskeleton and patient joint states stamped t_k are
 publisher of it exists — the ``AssistReference`` stamped t_k (computed by the outer loop from the
 same patient state). Then it publishes the ``JointTorqueCommand`` stamped t_k and the
 ``InnerLoopState`` of that step. Answering only complete steps keeps lock-step runs deterministic.
+
+Start-up: the first answer waits until the topics of ``startup.wait_for_publishers`` have a
+publisher our reader matched, and our command writer has matched at least one reader and every
+reader of it in the graph (subscriptions are volatile: nothing published before a match arrives).
 """
 from __future__ import annotations
 
