@@ -31,6 +31,13 @@ def main() -> int:
     args, rest = parser.parse_known_args()
     if args.params_file and not Path(args.params_file).is_file():
         parser.error(f"--params-file {args.params_file}: no such file")
+    if args.params_file:  # broken YAML: file, line and what is wrong (rcl would only say "failed")
+        from ulpes_bringup.scenario import ScenarioError, load_parameter_file
+        try:
+            load_parameter_file(args.params_file)
+        except ScenarioError as exc:
+            print(f"start_node: {exc}", file=sys.stderr)
+            return 2
     argv = node_command(args.name, args.params_file, rest)
     os.execv(argv[0], argv)
 

@@ -87,10 +87,11 @@ def _normal_node(name: str) -> str:
     return name if name == ALL_NODES else name.lstrip("/")
 
 
-def _flatten(prefix: str, value: Any, out: dict, lines: dict, node: str, mark_of) -> None:
+def _flatten(prefix: str, value: Any, out: dict) -> None:
+    """Nested mappings as dotted names, as rcl reads them: ``{exo: {length: v}}`` -> exo.length."""
     if isinstance(value, dict):
         for key, sub in value.items():
-            _flatten(f"{prefix}.{key}" if prefix else str(key), sub, out, lines, node, mark_of)
+            _flatten(f"{prefix}.{key}" if prefix else str(key), sub, out)
     else:
         out[prefix] = value
 
@@ -164,7 +165,7 @@ def parse_parameter_text(text: str, label: str) -> Layer:
                           f"parameter name -> value")
             continue
         flat: dict[str, Any] = {}
-        _flatten("", params, flat, layer.lines, node, None)
+        _flatten("", params, flat)
         layer.sections.setdefault(node, {}).update(flat)
     if errors:
         raise ScenarioError(errors)
@@ -188,7 +189,7 @@ def layer_from_mapping(values: Mapping, label: str) -> Layer:
         if set(params) == {"ros__parameters"}:
             params = dict(params["ros__parameters"] or {})
         flat: dict[str, Any] = {}
-        _flatten("", params, flat, layer.lines, _normal_node(str(node)), None)
+        _flatten("", params, flat)
         layer.sections.setdefault(_normal_node(str(node)), {}).update(flat)
     return layer
 
