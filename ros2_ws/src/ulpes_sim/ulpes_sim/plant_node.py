@@ -41,11 +41,11 @@ NODE_PARAMS = (
     ParamSpec("duration", 40.0, "sim time after which the run ends (0 = never)", "s", low=0.0),
     ParamSpec("command.timeout", 2.0, "wall time to wait for a step's command before applying "
               "the safe command (lock-step)", "s", low=0.0, low_open=True),
-    ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe command, "
-              "or stop the run", choices=("continue", "stop")),
-    ParamSpec("command.reject_above", 1e6, "a command with an effort magnitude above this is rejected as "
-              "implausible (counted, safe command used); below it, it is saturated to "
-              "exo.torque_limit (2.4)", "N*m", low=0.0, low_open=True),
+    ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe "
+              "command, or stop the run", choices=("continue", "stop")),
+    ParamSpec("command.reject_above", 1e6, "a command with an effort magnitude above this is "
+              "rejected as implausible (counted, safe command used); below it, it is saturated "
+              "to exo.torque_limit (2.4)", "N*m", low=0.0, low_open=True),
     ParamSpec("startup.wait_for_publishers", (topics.TORQUE_COMMAND,),
               "topics that must have a publisher before step 0 is published"),
     ParamSpec("startup.timeout", 60.0, "wall time to wait for the start-up condition", "s",
@@ -101,7 +101,8 @@ class PlantNode(Node):
         # writers every reader of the graph (volatile readers get nothing sent before that).
         self._own_readers = {topics.TORQUE_COMMAND: self._sub_command,
                              topics.ASSIST_REFERENCE: self._sub_reference}
-        self._step_writers = {topics.CLOCK: self._pub_clock, topics.EXO_JOINT_STATES: self._pub_exo,
+        self._step_writers = {topics.CLOCK: self._pub_clock,
+                              topics.EXO_JOINT_STATES: self._pub_exo,
                               topics.PATIENT_JOINT_STATES: self._pub_patient,
                               topics.INTERACTION: self._pub_interaction}
         self._reference_publishers = CachedCount(
