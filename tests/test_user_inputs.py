@@ -98,12 +98,17 @@ def test_a_law_from_a_module_outside_the_repository_runs_and_is_recorded(ros_env
     run = tmp_path / "run"
     code, log, _ = _run_sim(ros_env, tmp_path, "--duration", "1", "--law", "my_pd",
                             "--set", f"inner_loop.laws.modules=['{law_file}']",
-                            "--set", "inner_loop.my_pd.kp=900", "--out", str(run))
+                            "--set", "inner_loop.my_pd.kp=900",
+                            "--set", "inner_loop.model.strap_stiffness=[150, 150]",
+                            "--out", str(run))
     assert code == 0, log
+    difference = "inner_loop.model.strap_stiffness [150, 150] != plant.strap.stiffness [200, 200]"
+    assert f"notice: the controllers' model differs from the plant: {difference}" in log
     from ulpes_record.bag_reader import open_bag
     laws = {m.law for _, _, m in open_bag(run / "bag").messages(["/ulpes/inner/state"])}
     assert laws == {"my_pd"}
-    assert json.loads((run / "summary.json").read_text())["law"] == "my_pd"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["law"] == "my_pd" and summary["model_differences"] == [difference]
 
 
 FAILING_LAW = '''
