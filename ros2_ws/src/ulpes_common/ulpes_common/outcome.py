@@ -34,6 +34,8 @@ def describe_exit(code: int | None) -> str:
         except ValueError:
             name = str(-code)
         return f"killed by signal {name}"
+    if code == EXIT_OK:
+        return "exit status 0"
     return f"{REASONS.get(code, 'failed')} (exit status {code})"
 
 
