@@ -196,7 +196,11 @@ def main(argv=None, repo: Path | None = None) -> int:
         print(f"run_sim: {out / 'bag'} already exists; choose another --out", file=sys.stderr)
         return 2
     (out / "logs").mkdir(parents=True, exist_ok=True)
+    before = {node: dict(params) for node, params in scenario.values.items()}
     apply_run_settings(scenario.values, args, out, args.scenario_name)
+    overridden = [f"{node}.{name}" for (node, name), where in scenario.origin.items()
+                  if node in before and name in before[node]
+                  and scenario.values.get(node, {}).get(name) != before[node][name]]
     params_file = scenario.write(out / "params.yaml")
     duration = scenario.get("plant", "duration", 40.0)
 
@@ -213,6 +217,9 @@ def main(argv=None, repo: Path | None = None) -> int:
     extra = "".join(f" + {p}" for p in args.params) + "".join(f" --set {s}" for s in args.sets)
     print(f"run_sim: scenario {args.scenario_name} ({scen_file}{extra}), law {law}, "
           f"{duration:g} s sim, ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    if overridden:
+        print("run_sim: notice: run_sim sets these itself (the given values are not used): "
+              + ", ".join(sorted(overridden)), flush=True)
     differences = model_differences(scenario.values)
     if differences:
         print("run_sim: notice: the controllers' model differs from the plant: "
