@@ -239,8 +239,8 @@ def main(argv=None, repo: Path | None = None) -> int:
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
 
-    def first_dead(during: str):
-        """A node that stopped when it should not have: (name, why); the plant may end by
+    def first_dead():
+        """A node that stopped when it should not have: (name, exit code); the plant may end by
         itself (duration reached)."""
         for name, p in nodes.items():
             code = p.poll()
@@ -255,11 +255,11 @@ def main(argv=None, repo: Path | None = None) -> int:
             nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
-                                 or first_dead("start") is not None,
+                                 or first_dead() is not None,
                                  args.startup_timeout, interrupted):
                     failure = ("recorder", "did not create its bag in time")
                     break
-            if first_dead("start") is not None:
+            if first_dead() is not None:
                 break
 
         def watch_plant(line: str) -> None:
@@ -285,7 +285,7 @@ def main(argv=None, repo: Path | None = None) -> int:
                 for name, n in nodes.items():
                     memory["peak_node_kib"][name] = max(memory["peak_node_kib"].get(name, 0),
                                                         n.memory_kib("VmHWM"))
-            dead = first_dead("run")
+            dead = first_dead()
             if dead is not None:
                 name, code = dead
                 kind, reason = _outcome(name, nodes[name], out / "logs")
