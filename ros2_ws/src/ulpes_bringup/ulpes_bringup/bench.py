@@ -27,35 +27,28 @@ COLUMNS = ("mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", 
 
 
 def scenario_parameters(scenario_file: Path, law: str = "uptac") -> dict:
-    """{node: {param: value}} of a scenario file for the direct loop (as run_sim would set it)."""
-    import yaml
+    """{node: {param: value}}: the complete, checked parameters of a scenario file with ``law``
+    (ulpes_bringup.scenario, what run_sim gives the nodes)."""
+    from ulpes_bringup.scenario import effective_scenario
 
-    doc = yaml.safe_load(Path(scenario_file).read_text()) or {}
-    common = (doc.get("/**") or {}).get("ros__parameters") or {}
-    out = {}
-    for node in ("plant", "outer_loop", "inner_loop"):
-        section = dict(common)
-        section.update((doc.get(node) or {}).get("ros__parameters") or {})
-        out[node] = section
-    out["inner_loop"]["law"] = law
-    return out
+    return effective_scenario(Path(scenario_file), sets=[("inner_loop", "law", law)]).values
 
 
 def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dict:
     """Run the window with no middleware; {'wall_s', 'steps', 'peak_rss_mib', 'final'}."""
-    from ulpes_control.inner_loop import INNER_LOOP_PARAMS, InnerLoopController
+    from ulpes_control.inner_loop import InnerLoopController, inner_loop_params
     from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
     from ulpes_sim.plant_model import PLANT_PARAMS, Plant
 
     p = scenario_parameters(scenario_file, law)
 
-    def pick(section, specs):
+    def pick(section, specs):  # the model's parameters, without the node's plumbing
         names = {s.name for s in specs}
         return {k: v for k, v in p[section].items() if k in names}
 
     plant = Plant(pick("plant", PLANT_PARAMS), seed=int(p["plant"].get("seed", 0)))
     outer = OuterLoopController(pick("outer_loop", OUTER_LOOP_PARAMS))
-    inner = InnerLoopController(pick("inner_loop", INNER_LOOP_PARAMS))
+    inner = InnerLoopController(pick("inner_loop", inner_loop_params()))
     dt_ns = int(round(plant.dt * 1e9))
     steps = int(round(duration / plant.dt))
     applied_motor = (0.0, 0.0)

@@ -40,7 +40,8 @@ DEFAULT_NODES = ("outer_loop", "inner_loop", "plant")
 #: Wall time the other nodes get to answer the plant's last state once it has finished.
 FINAL_ANSWER_WINDOW = 0.3
 EXIT_NODE_FAILED = 1
-#: What the host logs when a node raised; run_sim reads the node's name from it.
+#: What the host logs when a node raised (it also reports the outcome under the node's name,
+#: ulpes_common.outcome, which is what run_sim reads).
 FAILURE_MARK = "failed:"
 
 
@@ -105,8 +106,11 @@ class Host:
             except SystemExit:  # a bad parameter: the node logged it, naming itself
                 raise
             except Exception as exc:
+                from ulpes_common.outcome import report
+
                 self.logger.fatal(f"node '{name}' {FAILURE_MARK} could not be created: "
                                   f"{type(exc).__name__}: {exc}")
+                report(name, EXIT_NODE_FAILED, f"could not be created: {type(exc).__name__}: {exc}")
                 raise SystemExit(EXIT_NODE_FAILED) from None
 
     def run(self) -> int:
@@ -143,9 +147,12 @@ class Host:
                 return
 
     def _fail(self, exc: BaseException) -> None:
+        from ulpes_common.outcome import report
+
         name = failing_node(exc.__traceback__, self.nodes) or "graph"
         self.logger.fatal(f"node '{name}' {FAILURE_MARK} {type(exc).__name__}: {exc}\n"
                           + "".join(traceback.format_exception(exc)).rstrip())
+        report(name, EXIT_NODE_FAILED, f"raised {type(exc).__name__}: {exc}")
         self.exit_code = EXIT_NODE_FAILED
         self._finished = True
 

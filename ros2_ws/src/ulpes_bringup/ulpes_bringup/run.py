@@ -22,9 +22,6 @@ from ulpes_bringup.nodes import (
     process_plan,
 )
 from ulpes_bringup.processes import NodeProcess, stop_all
-from ulpes_bringup.scenario import effective_parameters, scenario_path
-
-LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
 
 
 class Progress:
@@ -72,14 +69,36 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def registered_laws() -> tuple[str, ...]:
+    """Every law --law accepts: the built-in ones and those of installed plug-ins (entry-point
+    group ``ulpes_control.laws``); a scenario's ``inner_loop.laws.modules`` adds its own."""
+    from ulpes_control.laws import available_laws, load_laws
+    load_laws()
+    return available_laws()
+
+
 def parse_args(argv=None):
-    ap = argparse.ArgumentParser(description="Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save a summary.",
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description="Run the ULPES-Sim graph for one scenario, record it to MCAP, print and save "
+                    "a summary.", formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Parameters are layered: --scenario, then each --params file, then --law/"
+               "--duration/--seed/--gui, then each --set; every parameter left out takes its "
+               "node's declared default. All of it is checked before anything starts (exit "
+               "status 2 on an error).")
     ap.add_argument("--scenario", default="case1",
                     help="case1|case2i|case2ii|case3 or a ROS 2 parameter YAML with a section per "
-                         "node (default: case1)")
-    ap.add_argument("--law", choices=LAWS, default=None,
-                    help="inner-loop control law (default: the scenario's, else uptac)")
+                         "node; a partial file is completed with the nodes' defaults (default: "
+                         "case1)")
+    ap.add_argument("--params", action="append", default=[], metavar="FILE",
+                    help="partial parameter file overlaid on the scenario (repeatable, later "
+                         "wins)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    dest="sets", help="one parameter, value read as YAML, e.g. "
+                    "plant.exo.armature=[0.5,0.5] (repeatable, applied last)")
+    ap.add_argument("--law", default=None, metavar="NAME",
+                    help="inner-loop control law, any registered name: "
+                         + ", ".join(registered_laws())
+                         + " (default: the scenario's, else uptac)")
     ap.add_argument("--duration", type=float, default=None,
                     help="simulated seconds (default: the scenario's, 40)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the plant's random draws")
@@ -103,27 +122,107 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
+def build_scenario(args, repo: Path):
+    """The run's checked, complete parameters from the command line (ScenarioError if bad)."""
+    from ulpes_bringup.scenario import Layer, effective_scenario, layer_from_sets
+
+    options = Layer("command line")
+    if args.law is not None:
+        options.sections.setdefault("inner_loop", {})["law"] = args.law
+        options.labels[("inner_loop", "law")] = f"--law {args.law}"
+    plant = {}
+    if args.duration is not None:
+        plant["duration"] = float(args.duration)
+    if args.seed is not None:
+        plant["seed"] = int(args.seed)
+    if args.gui:
+        plant["gui"] = True
+    if plant:
+        options.sections["plant"] = plant
+    # scenario < --params files < the options < --set (the last word)
+    return effective_scenario(args.scenario, overlays=args.params,
+                              scenarios_dir=repo / "scenarios",
+                              extra=[options, layer_from_sets(args.sets)])
+
+
+def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> None:
+    """run_sim's own settings, which no scenario overrides: sim time for all but the plant,
+    the start-up handshake, and a recorder that writes into the run folder only."""
+    everyone = values.setdefault("/**", {})
+    everyone["use_sim_time"] = True
+    for node in ("outer_loop", "inner_loop", "recorder"):
+        values.setdefault(node, {})["use_sim_time"] = True
+    plant = values.setdefault("plant", {})
+    plant["use_sim_time"] = False  # the plant owns /clock
+    # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
+    plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
+                                            "/ulpes/outer/assist_reference"]
+    if not args.no_record:  # the recorder announces itself once it receives from every publisher
+        plant["startup.wait_for_publishers"].append("/ulpes/recorder/ready")
+    inner = values.setdefault("inner_loop", {})
+    inner["startup.wait_for_publishers"] = ["/ulpes/outer/assist_reference"]
+    rec = values.setdefault("recorder", {})
+    rec["bag.output_dir"] = str(out / "bag")
+    rec["run.scenario_name"] = scenario_name
+    rec["run.scenario_file"] = str(out / "params.yaml")
+    rec["run.info"] = json.dumps({"scenario": scenario_name, "law": inner.get("law", "uptac"),
+                                  "seed": plant.get("seed", 0), "duration": plant.get("duration"),
+                                  "command": " ".join(sys.argv)})
+
+
+def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
+    """(node, status, reason) of a process that stopped: its exit code, and the message its node
+    reported. The one-process graph's nodes report under their own names: the first report
+    (the root cause) names the node."""
+    from ulpes_common.outcome import EXIT_DIVERGED, describe_exit, read_outcome
+
+    code = node.poll()
+    reported = read_outcome(log_dir, name) or {}
+    if name == GRAPH_PROCESS and not reported:
+        found = sorted(log_dir.glob("*.outcome.json"), key=lambda f: f.stat().st_mtime)
+        if found:
+            reported = read_outcome(log_dir, found[0].name[:-len(".outcome.json")]) or {}
+            name = reported.get("node", name)
+    reason = reported.get("message") or f"exited: {describe_exit(code)}"
+    if code == EXIT_DIVERGED:
+        return name, "diverged", reason
+    return name, "failed", reason
+
+
 def main(argv=None, repo: Path | None = None) -> int:
     """run_sim's command line; ``repo`` holds ``scenarios/`` and the default ``runs/``."""
+    from ulpes_bringup.scenario import ScenarioError
+    from ulpes_bringup.validate import model_differences
+    from ulpes_common.outcome import OUTCOME_DIR_ENV
+
     repo = Path(repo or Path.cwd())
     args = parse_args(argv)
-    import yaml
-
-    scen_file = scenario_path(args.scenario, repo / "scenarios")
-    args.scenario_name = scen_file.stem
-    scen_doc = yaml.safe_load(scen_file.read_text()) or {}
-    law = args.law or (scen_doc.get("inner_loop", {}) or {}).get("ros__parameters", {}).get(
-        "law", "uptac")
+    try:
+        scenario = build_scenario(args, repo)
+    except ScenarioError as exc:
+        n = len(exc.errors)
+        print(f"run_sim: {n} error{'s' if n > 1 else ''} in the parameters; nothing was "
+              "started:", file=sys.stderr)
+        for line in exc.errors:
+            print(f"  {line}", file=sys.stderr)
+        return exc.exit_code
+    args.scenario_name = scenario.name
+    scen_file = scenario.source or args.scenario
+    law = scenario.get("inner_loop", "law", "uptac")
     args.law = law
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = (args.out or repo / "runs" / f"{args.scenario_name}-{law}-{stamp}").resolve()
     if (out / "bag").exists():
-        raise SystemExit(f"run_sim: {out / 'bag'} already exists; choose another --out")
+        print(f"run_sim: {out / 'bag'} already exists; choose another --out", file=sys.stderr)
+        return 2
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    params = effective_parameters(scen_file, args, out)
-    params_file = out / "params.yaml"
-    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
-    duration = params["plant"]["ros__parameters"].get("duration", 40.0)
+    before = {node: dict(params) for node, params in scenario.values.items()}
+    apply_run_settings(scenario.values, args, out, args.scenario_name)
+    overridden = [f"{node}.{name}" for (node, name), where in scenario.origin.items()
+                  if node in before and name in before[node]
+                  and scenario.values.get(node, {}).get(name) != before[node][name]]
+    params_file = scenario.write(out / "params.yaml")
+    duration = scenario.get("plant", "duration", 40.0)
 
     env = dict(os.environ)
     domain = args.domain if args.domain is not None else random.randint(70, 101)
@@ -133,9 +232,18 @@ def main(argv=None, repo: Path | None = None) -> int:
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"  # log lines reach us (and the progress bar) at once
     env["PYTHONUNBUFFERED"] = "1"
+    env[OUTCOME_DIR_ENV] = str(out / "logs")  # each node reports how it ended (outcome.py)
 
-    print(f"run_sim: scenario {args.scenario_name} ({scen_file}), law {law}, {duration:g} s sim, "
-          f"ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    extra = "".join(f" + {p}" for p in args.params) + "".join(f" --set {s}" for s in args.sets)
+    print(f"run_sim: scenario {args.scenario_name} ({scen_file}{extra}), law {law}, "
+          f"{duration:g} s sim, ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    if overridden:
+        print("run_sim: notice: run_sim sets these itself (the given values are not used): "
+              + ", ".join(sorted(overridden)), flush=True)
+    differences = model_differences(scenario.values)
+    if differences:
+        print("run_sim: notice: the controllers' model differs from the plant: "
+              + "; ".join(differences), flush=True)
     nodes: dict[str, NodeProcess] = {}
     progress = Progress(duration or None, enabled=not args.quiet)
     interrupted = {"value": False}
@@ -146,24 +254,36 @@ def main(argv=None, repo: Path | None = None) -> int:
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     status, failure = 0, None
+    diverged = None
     t_wall0 = time.monotonic()
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
+
+    def first_dead():
+        """A node that stopped when it should not have: (name, exit code); the plant may end by
+        itself (duration reached)."""
+        for name, p in nodes.items():
+            code = p.poll()
+            if code is None or (name in ("plant", GRAPH_PROCESS) and code == 0):
+                continue
+            return name, code
+        return None
+
     try:
         for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
                                         RECORDER_IN_GRAPH):
             nodes[name] = NodeProcess(name, argv_, env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
-                                 or nodes["recorder"].poll() is not None,
+                                 or first_dead() is not None,
                                  args.startup_timeout, interrupted):
                     failure = ("recorder", "did not create its bag in time")
                     break
-                if nodes["recorder"].poll() is not None:
-                    failure = ("recorder", f"exited with status {nodes['recorder'].poll()}")
-                    break
+            if first_dead() is not None:
+                break
 
         def watch_plant(line: str) -> None:
+            # Display only (progress bar, real-time factor): outcomes come from exit codes.
             if "start-up condition met" in line:
                 progress.start()
             if "sim_time=" in line:
@@ -173,10 +293,6 @@ def main(argv=None, repo: Path | None = None) -> int:
                     pass
             if "run finished" in line:
                 plant_summary["line"] = line.strip()
-            if "[FATAL]" in line and "failed_node" not in plant_summary:
-                found = _fatal_node(line)  # the one-process graph names the node that failed
-                if found:
-                    plant_summary["failed_node"] = found
         main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
         if main_process in nodes:
             nodes[main_process].watchers.append(watch_plant)
@@ -190,19 +306,16 @@ def main(argv=None, repo: Path | None = None) -> int:
                 for name, n in nodes.items():
                     memory["peak_node_kib"][name] = max(memory["peak_node_kib"].get(name, 0),
                                                         n.memory_kib("VmHWM"))
-            plant_code = nodes[main_process].poll() if main_process in nodes else 0
-            dead = [n for n, p in nodes.items() if n != main_process and p.poll() is not None]
-            if dead:
-                failure = (dead[0], f"exited with status {nodes[dead[0]].poll()} during the run")
+            dead = first_dead()
+            if dead is not None:
+                name, code = dead
+                name, kind, reason = _outcome(name, nodes[name], out / "logs")
+                if kind == "diverged":
+                    diverged = reason
+                else:
+                    failure = (name, reason)
                 break
-            if plant_code is not None:
-                if plant_code != 0:
-                    nodes[main_process].finish_reading()
-                    fatal = [f for f in map(_fatal_node, [ln for ln in nodes[main_process].tail
-                                                          if "[FATAL]" in ln]) if f]
-                    node, why = (plant_summary.get("failed_node") or (fatal[0] if fatal else None)
-                                 or (main_process, None))
-                    failure = (node, why or f"exited with status {plant_code}")
+            if main_process in nodes and nodes[main_process].poll() == 0:
                 break
             time.sleep(0.1)
     finally:
@@ -217,24 +330,33 @@ def main(argv=None, repo: Path | None = None) -> int:
     if failure:
         name, why = failure
         proc = nodes.get(name) or nodes[main_process]  # one-process: the node's host
-        print(f"run_sim: node '{name}' {why}. Its last log lines ({proc.log_path}):",
-              file=sys.stderr)
+        print(f"run_sim: node '{name}' failed: {why}. Its last log lines "
+              f"({proc.log_path}):", file=sys.stderr)
         for line in proc.tail:
             print(f"    {line}", file=sys.stderr)
         status = 1
+    elif diverged:
+        print(f"run_sim: {diverged}", file=sys.stderr)
+        status = 3
     if interrupted["value"]:
         status = 130
 
     bag = out / "bag"
-    if status == 0:
-        state = "ok"
-    elif status == 130:
-        state = "interrupted"
+    if status == 130:
+        run_status = "interrupted"
+    elif failure:
+        run_status = f"failed: {failure[0]}: {failure[1]}"
+    elif diverged:
+        run_status = "diverged"
     else:
-        state = f"failed: {failure[0]}: {failure[1]}" if failure else "failed"
+        run_status = "ok"
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
-               "composition": args.composition, "status": state,
+               "composition": args.composition, "status": run_status,
                "wall_time": round(wall, 2)}
+    if diverged:
+        summary["diverged"] = diverged
+    if differences:
+        summary["model_differences"] = differences
     rtf = _parse_rtf(plant_summary.get("line", ""))
     if rtf is not None:
         summary["real_time_factor"] = rtf
@@ -270,22 +392,6 @@ def _json_default(o):
     except ImportError:
         pass
     return str(o)
-
-
-def _fatal_node(line: str):
-    """(node, reason) from a FATAL log line of the one-process graph: the host's ``node 'X'
-    failed: ...`` or a node's own ``[FATAL] [time] [X]: ...`` (e.g. a bad parameter)."""
-    from ulpes_bringup.composition import FAILURE_MARK
-
-    text = line.split("[FATAL]", 1)[1]
-    mark = f" {FAILURE_MARK} "
-    if "node '" in text and mark in text:
-        name = text.split("node '", 1)[1].split("'", 1)[0]
-        return name, "raised " + text.split(mark, 1)[1].strip()
-    parts = text.split("]", 2)  # " [time", " [name", ": message"
-    if len(parts) == 3 and parts[1].strip().startswith("["):
-        return parts[1].strip()[1:], "stopped: " + parts[2].lstrip(": ").strip()
-    return None
 
 
 def _parse_rtf(line: str):

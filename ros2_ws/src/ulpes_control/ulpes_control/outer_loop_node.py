@@ -7,14 +7,15 @@ this step, a ``CycleReport``.
 """
 from __future__ import annotations
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
-from ulpes_common.ros_params import declare_parameters, fail
-from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
+from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
+from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS, OuterLoopController
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
 
 NODE_PARAMS = (
@@ -26,27 +27,44 @@ class OuterLoopNode(Node):
     def __init__(self):
         super().__init__("outer_loop")
         p = declare_parameters(self, NODE_PARAMS + OUTER_LOOP_PARAMS)
+        refuse_undeclared(self, RENAMED_PARAMS)
         self.executor_kind = p["executor"]
         try:
             self.controller = OuterLoopController({s.name: p[s.name] for s in OUTER_LOOP_PARAMS})
         except ValueError as exc:
             fail(self, exc)
-        qos = topics.graph_qos()
+        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
         pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
-        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
-        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
         self._inbox = StampInbox(("patient", "interaction"))
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
         for name, msg_type, topic, decode in (
                 ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
                 ("interaction", Interaction, topics.INTERACTION, wire.interaction)):
             sub(self, msg_type, topic, wire.raw_callback(
-                self, topic, decode, lambda m, name=name: self._on_input(name, m)), qos, raw=True)
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)), sub_qos,
+                raw=True)
+        # Writers after readers: whoever sees our reference writer has our readers too.
+        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
+        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
+        self._writers = {topics.ASSIST_REFERENCE: self._pub_reference,
+                         topics.CYCLE_REPORT: self._pub_cycle}
+        # Before the first answer our writers must match every reader (volatile readers get
+        # nothing published earlier); retried here since no input arrives meanwhile.
+        self._startup_retry = self.create_timer(
+            0.01, self._retry_start, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._interaction_publishers = CachedCount(
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered
         self._reference_msg = AssistReference()  # refilled each step
         self.get_logger().info(f"outer loop ready: path = {p['trajectory.name']}")
+
+    def _retry_start(self) -> None:
+        if self._last_answered is not None:
+            self._startup_retry.cancel()
+            return
+        for pending in self._inbox.pending("patient"):
+            if not self._try_answer(pending):
+                break
 
     def _on_input(self, name: str, msg) -> None:
         self._inbox.put(name, msg.stamp_ns, msg)
@@ -60,6 +78,8 @@ class OuterLoopNode(Node):
         patient = self._inbox.get("patient", stamp)
         if patient is None:
             return False
+        if self._last_answered is None and topics.unmatched_readers(self, self._writers):
+            return False  # first answer: wait until every reader is matched (_retry_start)
         if self._last_answered is not None:
             previous = self._inbox.get("interaction", self._last_answered)
             if previous is None:
