@@ -20,8 +20,12 @@ from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, override_value, refuse_undeclared
-from ulpes_control.inner_loop import (LAW_MODULES_SPEC, RENAMED_PARAMS, InnerLoopController,
-                                      inner_loop_params)
+from ulpes_control.inner_loop import (
+    LAW_MODULES_SPEC,
+    RENAMED_PARAMS,
+    InnerLoopController,
+    inner_loop_params,
+)
 from ulpes_control.laws import load_laws
 from ulpes_msgs.msg import AssistReference, InnerLoopState, JointTorqueCommand
 
