@@ -14,6 +14,12 @@ CYCLE_REPORT = "/ulpes/outer/cycle"
 INNER_STATE = "/ulpes/inner/state"
 DIAGNOSTICS = "/diagnostics"
 ROSOUT = "/rosout"
+# Visualisation (the ROS names every viewer knows, and ours for the markers).
+ROBOT_DESCRIPTION = "/robot_description"
+TF = "/tf"
+TF_STATIC = "/tf_static"
+VISUALIZATION_MARKERS = "/ulpes/visualization/markers"
+PATH_MARKERS = "/ulpes/visualization/path"
 
 EXO_JOINT_NAMES = ("exo_shoulder", "exo_elbow")
 PATIENT_JOINT_NAMES = ("patient_shoulder", "patient_elbow")
@@ -30,6 +36,17 @@ GRAPH_TOPICS = {
     INNER_STATE: "ulpes_msgs/msg/InnerLoopState",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     ROSOUT: "rcl_interfaces/msg/Log",
+}
+
+#: Display-only topics (plant: description, frames, markers; outer loop: the path). The recorder
+#: subscribes to them from the start but does not wait for them (they are off with
+#: ``visualization.rate`` = 0).
+VISUALIZATION_TOPICS = {
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+    VISUALIZATION_MARKERS: "visualization_msgs/msg/MarkerArray",
+    PATH_MARKERS: "visualization_msgs/msg/MarkerArray",
 }
 
 #: Depth of the graph's publishers' history. Reliable + transient-local with this depth means a

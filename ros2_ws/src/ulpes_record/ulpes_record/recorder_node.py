@@ -46,7 +46,8 @@ from .bag_writer import (COMPRESSIONS, DURATION_INFINITE, BagExistsError, BagWri
                          qos_profile_dict)
 
 #: ``/topic:pkg/msg/Type`` entries of the graph contract, subscribed before anything publishes.
-DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in graph.GRAPH_TOPICS.items())
+DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in
+                       {**graph.GRAPH_TOPICS, **graph.VISUALIZATION_TOPICS}.items())
 
 #: Before these all have matched publishers the graph must not start: what the graph publishes
 #: before the recorder matched it is lost once it falls out of the publishers' history (or, for a

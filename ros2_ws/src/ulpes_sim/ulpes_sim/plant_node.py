@@ -32,6 +32,7 @@ from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
 from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant, PlantDiverged
+from ulpes_sim.visualization import VISUALIZATION_PARAMS, PlantVisualization
 
 EXIT_DIVERGED = 3
 
@@ -54,6 +55,7 @@ NODE_PARAMS = (
     ParamSpec("diagnostics_period", 1.0, "sim time between /diagnostics summaries", "s",
               low=0.0, low_open=True),
     ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    *VISUALIZATION_PARAMS,
 )
 
 _WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling
@@ -89,6 +91,7 @@ class PlantNode(Node):
         self.create_subscription(AssistReference, topics.ASSIST_REFERENCE, self._on_reference, qos)
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
+        self._vis = PlantVisualization(self, self.plant, p)  # /robot_description, /tf, markers
 
         self._step = 0
         self._command = None       # effort answering the pending step
@@ -181,6 +184,7 @@ class PlantNode(Node):
             self._finish()
         else:
             self._publish_state()
+            self._vis.after_step(self._step, rec, ref)  # after the state: off the critical path
 
     def _finish(self, code: int = 0, reason: str = "duration reached") -> None:
         if self._finished:

@@ -1,0 +1,283 @@
+"""What the plant shows a viewer (no rclpy): the robot description of both arms, the link frames
+from joint angles, and the geometry of the markers (straps, endpoint trail).
+
+Frames (REP 105 / REP 103: metres, radians, x forward, y left, z up; the arm plane is z = 0 of
+the fixed ``world`` frame, both shoulders at its origin, as in the plant model)::
+
+    world ─(static)─ {arm}_base ─{arm}_shoulder (θ1 about z)─ {arm}_upper_arm
+          ─{arm}_elbow (x = l1, θ2 about z)─ {arm}_forearm ─(static, x = l2)─ {arm}_endpoint
+
+for ``arm`` in ``exo``, ``patient``. Joint names are those of the joint-state topics
+(``exo_shoulder`` ...). The ``{arm}_endpoint`` origin is the forward kinematics of Sect. 2:
+composing the transforms gives P_p = FK(θ_p) exactly (see :func:`compose`).
+
+The URDF's visuals are primitives only (nothing to fetch): the exoskeleton as a wide translucent
+blue shell around the patient's narrower orange arm (they overlap: in the plant both arms share
+the shoulder and the straps hold them within milliradians). No ``<inertial>`` or collision: the
+physics has its own URDFs (:mod:`ulpes_sim.urdf`); this one is for display only.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import NamedTuple, Sequence
+
+WORLD_FRAME = "world"
+ARMS = ("exo", "patient")
+
+#: Display colours (r, g, b, a), 0-1.
+EXO_RGBA = (0.20, 0.45, 0.90, 0.45)
+PATIENT_RGBA = (0.95, 0.55, 0.20, 1.0)
+_LINK_RADIUS = {"exo": 0.028, "patient": 0.016}
+_JOINT_RADIUS = {"exo": 0.034, "patient": 0.024}
+
+#: Where along each link the strap (cuff) sits, as a fraction of the link length (the plant's
+#: straps are joint-space springs (2.3); for display the upper-arm cuff carries τ_s,1 and the
+#: forearm cuff τ_s,2).
+STRAP_FRACTION = 0.5
+
+
+class Transform(NamedTuple):
+    """``child`` in ``parent``: translation (x, y, z) m, rotation quaternion (x, y, z, w)."""
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]
+
+
+def frame(arm: str, part: str) -> str:
+    """Frame (= URDF link) name, e.g. ``frame("exo", "forearm")`` -> ``exo_forearm``."""
+    return f"{arm}_{part}"
+
+
+def yaw_quaternion(angle: float) -> tuple[float, float, float, float]:
+    """Rotation by ``angle`` rad about +z as a unit quaternion (x, y, z, w)."""
+    return (0.0, 0.0, math.sin(0.5 * angle), math.cos(0.5 * angle))
+
+
+# ----- robot description -----------------------------------------------------------------------
+def _g(x: float) -> str:
+    return repr(float(x))
+
+
+def _rgba(c) -> str:
+    return " ".join(_g(v) for v in c)
+
+
+def _link_xml(name: str, arm: str, length: float | None, rgba) -> str:
+    """A link with a sphere at its joint and, if ``length``, a cylinder along its +x axis."""
+    mat = f'<material name="{arm}_colour"><color rgba="{_rgba(rgba)}"/></material>'
+    parts = [f'    <visual><geometry><sphere radius="{_g(_JOINT_RADIUS[arm])}"/></geometry>{mat}'
+             '</visual>']
+    if length:
+        parts.append(
+            f'    <visual><origin xyz="{_g(length / 2)} 0 0" rpy="0 {_g(math.pi / 2)} 0"/>'
+            f'<geometry><cylinder radius="{_g(_LINK_RADIUS[arm])}" length="{_g(length)}"/>'
+            f'</geometry>{mat}</visual>')
+    return f'  <link name="{name}">\n' + "\n".join(parts) + "\n  </link>\n"
+
+
+def robot_description(exo_lengths: Sequence[float], patient_lengths: Sequence[float],
+                      name: str = "ulpes") -> str:
+    """URDF text of both arms on one ``world`` link (what ``/robot_description`` carries).
+
+    Joints ``{arm}_shoulder`` and ``{arm}_elbow`` are ``continuous`` about +z (the plant's sign
+    convention), the bases and endpoints are ``fixed``."""
+    out = [f'<?xml version="1.0"?>\n<robot name="{name}">\n', f'  <link name="{WORLD_FRAME}"/>\n']
+    for arm, (l1, l2), rgba in (("exo", exo_lengths, EXO_RGBA),
+                                ("patient", patient_lengths, PATIENT_RGBA)):
+        out.append(_link_xml(frame(arm, "base"), arm, None, rgba))
+        out.append(_link_xml(frame(arm, "upper_arm"), arm, l1, rgba))
+        out.append(_link_xml(frame(arm, "forearm"), arm, l2, rgba))
+        out.append(_link_xml(frame(arm, "endpoint"), arm, None, rgba))
+        joints = (("base_joint", "fixed", WORLD_FRAME, "base", 0.0),
+                  ("shoulder", "continuous", frame(arm, "base"), "upper_arm", 0.0),
+                  ("elbow", "continuous", frame(arm, "upper_arm"), "forearm", l1),
+                  ("endpoint_joint", "fixed", frame(arm, "forearm"), "endpoint", l2))
+        for jname, jtype, parent, child, x in joints:
+            axis = '<axis xyz="0 0 1"/>' if jtype == "continuous" else ""
+            out.append(f'  <joint name="{frame(arm, jname)}" type="{jtype}"><parent link="{parent}"/>'
+                       f'<child link="{frame(arm, child)}"/><origin xyz="{_g(x)} 0 0"/>{axis}'
+                       '</joint>\n')
+    out.append("</robot>\n")
+    return "".join(out)
+
+
+# ----- transforms ------------------------------------------------------------------------------
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def static_transforms(exo_lengths: Sequence[float],
+                      patient_lengths: Sequence[float]) -> list[Transform]:
+    """The fixed joints (``/tf_static``): world → bases, forearms → endpoints."""
+    out = []
+    for arm, (_, l2) in (("exo", exo_lengths), ("patient", patient_lengths)):
+        out.append(Transform(WORLD_FRAME, frame(arm, "base"), (0.0, 0.0, 0.0), _IDENTITY))
+        out.append(Transform(frame(arm, "forearm"), frame(arm, "endpoint"), (float(l2), 0.0, 0.0),
+                             _IDENTITY))
+    return out
+
+
+def arm_transforms(arm: str, theta: Sequence[float], l1: float) -> tuple[Transform, Transform]:
+    """The moving joints of one arm (``/tf``): shoulder (θ1) and elbow (θ2, at x = l1)."""
+    return (Transform(frame(arm, "base"), frame(arm, "upper_arm"), (0.0, 0.0, 0.0),
+                      yaw_quaternion(theta[0])),
+            Transform(frame(arm, "upper_arm"), frame(arm, "forearm"), (float(l1), 0.0, 0.0),
+                      yaw_quaternion(theta[1])))
+
+
+def _qmul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _rotate(q, v):
+    x, y, z, w = q
+    vx, vy, vz = v
+    # v + 2w(q×v) + 2q×(q×v)
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx)
+
+
+def compose(transforms: Sequence[Transform], target: str, root: str = WORLD_FRAME
+            ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """Pose (translation, quaternion) of frame ``target`` in ``root`` from a set of transforms
+    (each child has one parent, as in tf2). KeyError if ``target`` does not reach ``root``."""
+    by_child = {t.child: t for t in transforms}
+    chain = []
+    f = target
+    while f != root:
+        t = by_child[f]
+        chain.append(t)
+        f = t.parent
+    pos, rot = (0.0, 0.0, 0.0), _IDENTITY
+    for t in reversed(chain):  # root → target: p = p + R t; R = R r
+        d = _rotate(rot, t.translation)
+        pos = (pos[0] + d[0], pos[1] + d[1], pos[2] + d[2])
+        rot = _qmul(rot, t.rotation)
+    return pos, rot
+
+
+# ----- marker geometry -------------------------------------------------------------------------
+def link_points(theta: Sequence[float], lengths: Sequence[float]):
+    """Shoulder, elbow and endpoint of a planar 2-link arm in the arm plane, m."""
+    t1, t12 = theta[0], theta[0] + theta[1]
+    l1, l2 = lengths
+    ex, ey = l1 * math.cos(t1), l1 * math.sin(t1)
+    return (0.0, 0.0), (ex, ey), (ex + l2 * math.cos(t12), ey + l2 * math.sin(t12))
+
+
+def strap_points(theta: Sequence[float], lengths: Sequence[float],
+                 fraction: float = STRAP_FRACTION):
+    """Cuff points (x, y) on the upper arm and the forearm at ``fraction`` of each link."""
+    s, e, w = link_points(theta, lengths)
+    return ((s[0] + fraction * (e[0] - s[0]), s[1] + fraction * (e[1] - s[1])),
+            (e[0] + fraction * (w[0] - e[0]), e[1] + fraction * (w[1] - e[1])))
+
+
+def torque_colour(magnitude: float, scale: float) -> tuple[float, float, float, float]:
+    """Green (0) → yellow (scale/2) → red (≥ scale) for |τ_s|, opaque (r, g, b, a)."""
+    u = 0.0 if not scale > 0 else min(1.0, max(0.0, abs(magnitude) / scale))
+    if u <= 0.5:
+        return (2.0 * u, 0.8, 0.1, 1.0)
+    return (1.0, 0.8 * (2.0 - 2.0 * u), 0.1, 1.0)
+
+
+class Trail:
+    """The last ``length`` endpoint positions (oldest first): the patient's endpoint trail."""
+
+    def __init__(self, length: int):
+        if length < 1:
+            raise ValueError(f"trail length must be >= 1, got {length}")
+        self._points: deque = deque(maxlen=int(length))
+
+    def add(self, x: float, y: float) -> None:
+        self._points.append((float(x), float(y)))
+
+    @property
+    def points(self) -> list[tuple[float, float]]:
+        return list(self._points)
+
+    def __len__(self) -> int:
+        return len(self._points)
+
+
+def decimation(rate: float, dt: float) -> int | None:
+    """Steps between visual updates for ``rate`` Hz of sim time at step Δ = ``dt`` (None: off).
+    At least 1: a rate above 1/Δ publishes every step."""
+    if rate <= 0:
+        return None
+    return max(1, int(round(1.0 / (rate * dt))))
+
+
+def along_link_quaternion(angle: float) -> tuple[float, float, float, float]:
+    """Orientation whose z axis points along a link at ``angle`` rad in the arm plane (a marker
+    CYLINDER's axis is its z): a quarter turn about y, then ``angle`` about z."""
+    h = math.sqrt(0.5)
+    return _qmul(yaw_quaternion(angle), (0.0, h, 0.0, h))
+
+
+# ----- visualization_msgs/MarkerArray as wire bytes --------------------------------------------
+#: visualization_msgs/Marker type and action constants used here.
+SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 2, 3, 4, 5, 9
+ADD = 0
+
+
+class MarkerSpec:
+    """The fields of a visualization_msgs/Marker that we set (the rest: zero / empty)."""
+
+    __slots__ = ("ns", "id", "type", "frame_id", "position", "orientation", "scale", "color",
+                 "points", "colors", "text")
+
+    def __init__(self, ns: str, id: int, type: int, scale, color=(1.0, 1.0, 1.0, 1.0),
+                 frame_id: str = WORLD_FRAME):
+        self.ns, self.id, self.type, self.frame_id = ns, id, type, frame_id
+        self.position = (0.0, 0.0, 0.0)
+        self.orientation = _IDENTITY
+        self.scale, self.color = tuple(scale), tuple(color)
+        self.points: list = []   # (x, y, z)
+        self.colors: list = []   # (r, g, b, a) per point, or empty
+        self.text = ""
+
+
+def encode_marker_array(markers: Sequence[MarkerSpec], stamp_ns: int) -> bytes:
+    """CDR bytes of a visualization_msgs/msg/MarkerArray (action ADD, lifetime 0 = forever,
+    every header stamped ``stamp_ns``)."""
+    from ulpes_common.cdr import CdrWriter
+
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    w = CdrWriter()
+    w.u32(len(markers))
+    for m in markers:
+        w.time(sec, nsec)
+        w.string(m.frame_id)
+        w.string(m.ns)
+        w.i32(m.id)
+        w.i32(m.type)
+        w.i32(ADD)
+        w.f64s(*m.position, *m.orientation, *m.scale)
+        w.f32s(*m.color)
+        w.time(0, 0)               # lifetime
+        w.boolean(False)           # frame_locked
+        w.u32(len(m.points))
+        if m.points:
+            w.f64_records([c for p in m.points for c in p])
+        w.u32(len(m.colors))
+        if m.colors:
+            w.f32s(*[c for rgba in m.colors for c in rgba])
+        w.string("")               # texture_resource
+        w.time(0, 0)               # texture: sensor_msgs/CompressedImage (header, format, data)
+        w.string("")
+        w.string("")
+        w.octets(b"")
+        w.u32(0)                   # uv_coordinates
+        w.string(m.text)
+        w.string("")               # mesh_resource
+        w.string("")               # mesh_file: filename, data
+        w.octets(b"")
+        w.boolean(False)           # mesh_use_embedded_materials
+    return w.bytes()
