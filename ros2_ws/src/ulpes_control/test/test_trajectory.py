@@ -168,3 +168,14 @@ def test_desired_state_convenience_returns_arrays():
     d = traj.desired_state("circle", 0.0, 6.0)
     np.testing.assert_allclose(d["endpoint"], [0.5, 0.0])
     np.testing.assert_allclose(d["position"], kin.inverse_kinematics([0.5, 0.0]))
+
+
+def test_path_polyline_is_closed_and_on_the_path():
+    from ulpes_control.trajectory import CirclePath, path_polyline
+
+    pts = path_polyline(CirclePath((0.35, 0.0), 0.15), samples=60)
+    assert len(pts) == 61 and pts[0] == pytest.approx(pts[-1], abs=1e-15)
+    for x, y in pts:
+        assert math.hypot(x - 0.35, y) == pytest.approx(0.15, abs=1e-15)
+    with pytest.raises(ValueError):
+        path_polyline(CirclePath(), samples=1)

@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 from ulpes_common import topics
 from ulpes_common.lockstep import CachedCount, StampInbox
+from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
 from ulpes_common.node_runtime import main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
+from ulpes_control.trajectory import path_polyline
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
 
 NODE_PARAMS = (
@@ -44,6 +47,15 @@ class OuterLoopNode(Node):
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered
         self._reference_msg = AssistReference()  # refilled each step
+        # The desired path (3.1) for viewers: once (transient-local) and again at every cycle
+        # end, so a player that seeks into a recording shows it again within one cycle.
+        self._pub_path = self.create_publisher(MarkerArray, topics.PATH_MARKERS,
+                                               topics.graph_qos(depth=1))
+        self._path_marker = MarkerSpec("desired_path", 0, LINE_STRIP, (0.004, 0.0, 0.0),
+                                       (0.1, 0.75, 0.2, 0.8))
+        self._path_marker.points = [(x, y, 0.0) for x, y in
+                                    path_polyline(self.controller.generator.path)]
+        self._pub_path.publish(encode_marker_array([self._path_marker], 0))
         self.get_logger().info(f"outer loop ready: path = {p['trajectory.name']}")
 
     def _on_input(self, name: str, msg) -> None:
@@ -90,6 +102,7 @@ class OuterLoopNode(Node):
             msg.mean_assist_definition = report.mean_assist_definition
             msg.next_duration = float(report.next_duration)
             self._pub_cycle.publish(msg)
+            self._pub_path.publish(encode_marker_array([self._path_marker], stamp))
             self.get_logger().info(
                 f"cycle {report.cycle} ended at {stamp * 1e-9:.3f} s: k_d = {report.duration:.3f}"
                 f" s, mean assist = {report.mean_assist:.2f} ({report.mean_assist_definition}),"

@@ -185,6 +185,14 @@ class DesiredState:
     acceleration: Tuple[float, float]
 
 
+def path_polyline(path, samples: int = 240) -> list[tuple[float, float]]:
+    """``samples`` + 1 points of P(φ), φ = 0 … 1 (closed: the last equals the first), m: the
+    path as a line for display (the outer loop's path marker)."""
+    if samples < 2:
+        raise ValueError(f"samples must be >= 2, got {samples}")
+    return [path.evaluate(i / samples)[:2] for i in range(samples + 1)]
+
+
 class TrajectoryGenerator:
     """Maps a phase (and its rate and acceleration) to the desired endpoint and joint state.
 

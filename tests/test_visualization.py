@@ -1,0 +1,98 @@
+"""Seeing the run: robot description, frames and markers in a recorded bag (read with rosbags,
+not our code), the animation made from the bag alone, and the live Foxglove server."""
+import math
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from test_run_sim import _read_with_rosbags, _run_sim
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def two_second_run(tmp_path_factory):
+    env = dict(os.environ, ROS_DOMAIN_ID="45", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    out = tmp_path_factory.mktemp("vis") / "case1-uptac"
+    proc = _run_sim(out, env, "--no-plots", duration=2.0)
+    log, _ = proc.communicate(timeout=240)
+    assert proc.returncode == 0, log
+    return out / "bag", _read_with_rosbags(out / "bag")
+
+
+def _compose(transforms: dict, frame: str):
+    """Pose of ``frame`` in world from {child: (parent, (tx, ty, tz), (qx, qy, qz, qw))},
+    as 2-D rigid transforms (every rotation here is about z; checked)."""
+    x = y = yaw = 0.0
+    chain = []
+    while frame != "world":
+        parent, t, q = transforms[frame]
+        assert abs(q[0]) < 1e-15 and abs(q[1]) < 1e-15 and abs(t[2]) < 1e-15
+        chain.append((t, 2.0 * math.atan2(q[2], q[3])))
+        frame = parent
+    for (tx, ty, _), angle in reversed(chain):
+        x += math.cos(yaw) * tx - math.sin(yaw) * ty
+        y += math.sin(yaw) * tx + math.cos(yaw) * ty
+        yaw += angle
+    return x, y
+
+
+def _transforms(msg) -> dict:
+    return {t.child_frame_id: (t.header.frame_id,
+                               (t.transform.translation.x, t.transform.translation.y,
+                                t.transform.translation.z),
+                               (t.transform.rotation.x, t.transform.rotation.y,
+                                t.transform.rotation.z, t.transform.rotation.w))
+            for t in msg.transforms}
+
+
+def test_description_and_frames_decode_with_rosbags(two_second_run):
+    _, msgs = two_second_run
+    assert len(msgs["/robot_description"]) == 1
+    root = ET.fromstring(msgs["/robot_description"][0][1].data)
+    joints = {j.get("name"): j.get("type") for j in root.findall("joint")}
+    for arm in ("exo", "patient"):
+        assert joints[f"{arm}_shoulder"] == joints[f"{arm}_elbow"] == "continuous"
+    assert {link.get("name") for link in root.findall("link")} >= {
+        "world", "exo_upper_arm", "exo_forearm", "patient_upper_arm", "patient_forearm"}
+    static = _transforms(msgs["/tf_static"][0][1])
+    assert static["exo_base"][0] == static["patient_base"][0] == "world"
+    assert static["patient_endpoint"][0] == "patient_forearm"
+    # 50 Hz of sim time over 2 s: every 20th step from step 20 to the last state published
+    tf = msgs["/tf"]
+    stamps = [m.transforms[0].header.stamp.sec * 10**9 + m.transforms[0].header.stamp.nanosec
+              for _, m in tf]
+    assert stamps == [20_000_000 * k for k in range(1, len(stamps) + 1)]
+    assert len(tf) == 99
+    assert {t.child_frame_id for t in tf[0][1].transforms} == {
+        "exo_upper_arm", "exo_forearm", "patient_upper_arm", "patient_forearm"}
+    markers = msgs["/ulpes/visualization/markers"]
+    assert len(markers) == len(tf)
+    namespaces = {m.ns for m in markers[-1][1].markers}
+    assert namespaces == {"straps", "trail", "desired_endpoint", "status"}
+    path = msgs["/ulpes/visualization/path"][0][1].markers[0]
+    xs = [p.x for p in path.points]
+    assert path.ns == "desired_path" and min(xs) == pytest.approx(0.20) and max(xs) == \
+        pytest.approx(0.50)
+
+
+def test_forward_kinematics_of_the_recorded_frames_is_the_plant_endpoint(two_second_run):
+    _, msgs = two_second_run
+    static = _transforms(msgs["/tf_static"][0][1])
+    endpoint = {}
+    for _, m in msgs["/ulpes/plant/interaction"]:
+        endpoint[m.header.stamp.sec * 10**9 + m.header.stamp.nanosec] = (m.endpoint.x,
+                                                                          m.endpoint.y)
+    checked = 0
+    for _, m in msgs["/tf"]:
+        stamp = m.transforms[0].header.stamp.sec * 10**9 + m.transforms[0].header.stamp.nanosec
+        if stamp not in endpoint:  # the final state has no Interaction (the run ended there)
+            continue
+        x, y = _compose({**static, **_transforms(m)}, "patient_endpoint")
+        ex, ey = endpoint[stamp]
+        assert abs(x - ex) < 1e-9 and abs(y - ey) < 1e-9, (stamp, x - ex, y - ey)
+        checked += 1
+    assert checked >= 98
