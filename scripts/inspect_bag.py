@@ -7,6 +7,8 @@ USAGE = """Inspect a ULPES-Sim bag (a recorded run), with no ROS graph running; 
                                                              one topic as CSV, flattened field names
     python3 scripts/inspect_bag.py plot BAG [--out DIR]      the PNG figures (default BAG/../plots)
     python3 scripts/inspect_bag.py repair BAG OUT            rewrite a crash-truncated bag as a complete one
+    python3 scripts/inspect_bag.py animate BAG [--out run.gif|run.mp4] [--speed X] [--from T --to T]
+                                                             the arms in the plane (ulpes_record.animate)
 
 BAG is a bag folder (metadata.yaml + .mcap) or an .mcap file.
 """
@@ -112,6 +114,19 @@ def cmd_repair(args) -> int:
     return 0
 
 
+def cmd_animate(args) -> int:
+    from ulpes_record.animate import AnimationError, animate
+    _open(args.bag)  # a clear error for a path that is no bag
+    try:
+        out, frames = animate(args.bag, args.out, speed=args.speed, t_from=args.t_from,
+                              t_to=args.t_to, fps=args.fps, dpi=args.dpi, size=args.size,
+                              progress=not args.quiet)
+    except AnimationError as exc:
+        raise SystemExit(f"inspect_bag: {exc}") from None
+    print(f"{out}: {frames} frames at {args.fps:g} fps ({out.stat().st_size / 2**20:.1f} MiB)")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="inspect_bag.py", description=USAGE.strip().splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -138,6 +153,17 @@ def main(argv=None) -> int:
     p.add_argument("bag")
     p.add_argument("out")
     p.set_defaults(func=cmd_repair)
+    p = sub.add_parser("animate", help="an animation of the arms (GIF, or MP4 with ffmpeg)")
+    p.add_argument("bag")
+    p.add_argument("--out", default="run.gif", help="run.gif (default) or run.mp4")
+    p.add_argument("--speed", type=float, default=1.0, help="sim seconds per second (default 1)")
+    p.add_argument("--from", dest="t_from", type=float, default=None, help="start, s sim")
+    p.add_argument("--to", dest="t_to", type=float, default=None, help="end, s sim")
+    p.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
+    p.add_argument("--dpi", type=float, default=80.0, help="resolution (default 80)")
+    p.add_argument("--size", type=float, default=5.0, help="figure size, inches (default 5)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_animate)
     args = ap.parse_args(argv)
     try:
         return args.func(args)

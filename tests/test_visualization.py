@@ -96,3 +96,31 @@ def test_forward_kinematics_of_the_recorded_frames_is_the_plant_endpoint(two_sec
         assert abs(x - ex) < 1e-9 and abs(y - ey) < 1e-9, (stamp, x - ex, y - ey)
         checked += 1
     assert checked >= 98
+
+
+def test_animate_writes_a_gif_with_one_frame_per_25th_of_a_second(two_second_run, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    bag, _ = two_second_run
+    inspect = [sys.executable, str(REPO / "scripts" / "inspect_bag.py"), "animate", str(bag)]
+    gif = tmp_path / "run.gif"
+    r = subprocess.run(inspect + ["--out", str(gif)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "51/51 frames" in r.stderr  # the progress bar
+    with Image.open(gif) as im:
+        assert im.n_frames == 51  # 0, 0.04, ..., 2.00 s
+        assert im.info["duration"] == 40  # ms per frame: 25 fps
+    part = tmp_path / "part.gif"
+    r = subprocess.run(inspect + ["--out", str(part), "--speed", "2", "--from", "0.5", "--to",
+                                  "1.5", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with Image.open(part) as im:
+        assert im.n_frames == 13  # every 0.08 s sim from 0.5 to 1.46 s
+    if shutil.which("ffmpeg") is None:
+        r = subprocess.run(inspect + ["--out", str(tmp_path / "run.mp4")], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode != 0 and "ffmpeg" in r.stderr and not (tmp_path / "run.mp4").exists()
