@@ -124,3 +124,100 @@ def test_animate_writes_a_gif_with_one_frame_per_25th_of_a_second(two_second_run
         r = subprocess.run(inspect + ["--out", str(tmp_path / "run.mp4")], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode != 0 and "ffmpeg" in r.stderr and not (tmp_path / "run.mp4").exists()
+
+
+def _rosbags_store_from_schema(store, type_name: str, schema: str) -> None:
+    """Register ``type_name`` and its nested types from a ros2msg schema text (rosbag2 layout)."""
+    from rosbags.typesys import get_types_from_msg
+
+    parts = schema.split("=" * 80 + "\n")
+    types = dict(get_types_from_msg(parts[0], type_name))
+    for part in parts[1:]:
+        header, _, body = part.partition("\n")
+        name = header.replace("MSG: ", "").strip()
+        if "/msg/" not in name:
+            name = name.replace("/", "/msg/")
+        types.update(get_types_from_msg(body, name))
+    store.register(types)
+
+
+def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path):
+    """run_sim --live: a headless client gets the server info, every channel with its ros2msg
+    schema, and data frames that rosbags decodes (from the advertised schemas alone)."""
+    import asyncio
+    import json
+    import socket
+    import struct
+
+    import websockets
+    from rosbags.typesys import Stores, get_typestore
+
+    with socket.socket() as s:  # a free port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, ROS_DOMAIN_ID="46", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = _run_sim(tmp_path / "live", env, "--no-record", "--no-plots", "--live", str(port),
+                    duration=6.0)
+    wanted = ("/ulpes/plant/interaction", "/tf", "/robot_description", "/ulpes/inner/state")
+
+    async def client():
+        deadline = asyncio.get_running_loop().time() + 60
+        while True:
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{port}",
+                                              subprotocols=["foxglove.sdk.v1"], max_size=None)
+                break
+            except OSError:
+                if asyncio.get_running_loop().time() > deadline:
+                    raise
+                await asyncio.sleep(0.2)
+        async with ws:
+            info = json.loads(await ws.recv())
+            channels = {}
+            while len(channels) < len(wanted) or not set(wanted) <= set(channels):
+                msg = json.loads(await asyncio.wait_for(ws.recv(), 30))
+                if msg["op"] == "advertise":
+                    channels.update({c["topic"]: c for c in msg["channels"]})
+            subs = {i: channels[t] for i, t in enumerate(wanted)}
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": i, "channelId": c["id"]} for i, c in subs.items()]}))
+            frames: dict[str, list] = {}
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 30
+            while loop.time() < end and not all(len(frames.get(t, [])) >= 3 for t in wanted[:2]) \
+                    or "/robot_description" not in frames:
+                data = await asyncio.wait_for(ws.recv(), 30)
+                if isinstance(data, bytes) and data[0] == 1:
+                    sub_id, log_time = struct.unpack_from("<IQ", data, 1)
+                    frames.setdefault(subs[sub_id]["topic"], []).append((log_time, data[13:]))
+            return info, channels, frames
+
+    try:
+        info, channels, frames = asyncio.run(asyncio.wait_for(client(), 120))
+    finally:
+        proc.wait(timeout=120)
+    assert info["op"] == "serverInfo"
+    for topic in wanted:
+        c = channels[topic]
+        assert c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg"
+    assert channels["/tf"]["schemaName"] == "tf2_msgs/msg/TFMessage"
+    assert channels["/ulpes/plant/interaction"]["schemaName"] == "ulpes_msgs/msg/Interaction"
+    assert "MSG: geometry_msgs/TransformStamped" in channels["/tf"]["schema"]
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for topic in wanted:
+        if channels[topic]["schemaName"].startswith("ulpes_msgs"):
+            _rosbags_store_from_schema(store, channels[topic]["schemaName"],
+                                       channels[topic]["schema"])
+    # data frames decode with the advertised schemas; log times are sim time (the run is 6 s)
+    for log_time, payload in frames["/ulpes/plant/interaction"]:
+        m = store.deserialize_cdr(payload, "ulpes_msgs/msg/Interaction")
+        assert log_time == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= 6 * 10**9
+        assert 0.1 < math.hypot(m.endpoint.x, m.endpoint.y) < 0.6
+    stamps = [t for t, _ in frames["/ulpes/plant/interaction"]]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    tf = store.deserialize_cdr(frames["/tf"][-1][1], "tf2_msgs/msg/TFMessage")
+    assert {t.child_frame_id for t in tf.transforms} >= {"patient_upper_arm", "patient_forearm"}
+    # published before we subscribed: replayed for the late client
+    urdf = store.deserialize_cdr(frames["/robot_description"][0][1], "std_msgs/msg/String").data
+    assert ET.fromstring(urdf).get("name") == "ulpes"
+    assert proc.returncode == 0

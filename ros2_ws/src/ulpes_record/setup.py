@@ -16,5 +16,6 @@ setup(
     maintainer_email="dev@ulpes-sim.invalid",
     description="Recorder node and bag tools.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["recorder = ulpes_record.recorder_node:main"]},
+    entry_points={"console_scripts": ["recorder = ulpes_record.recorder_node:main",
+                                  "live = ulpes_record.live_node:main"]},
 )

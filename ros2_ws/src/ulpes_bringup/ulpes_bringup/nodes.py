@@ -12,13 +12,15 @@ NODES = {
     "plant": ("ulpes_sim", "plant"),
 }
 NODE_ORDER = tuple(NODES)
+#: Started only on request (run_sim --live): the Foxglove live view.
+OPTIONAL_NODES = {"live": ("ulpes_record", "live")}
 
 
 def executable(name: str) -> Path:
     """The console script of node ``name`` in the sourced workspace (``lib/<pkg>/<script>``)."""
     from ament_index_python.packages import get_package_prefix
 
-    package, script = NODES[name]
+    package, script = {**NODES, **OPTIONAL_NODES}[name]
     return Path(get_package_prefix(package)) / "lib" / package / script
 
 

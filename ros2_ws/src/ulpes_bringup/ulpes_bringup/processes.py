@@ -90,6 +90,10 @@ def stop_all(nodes: dict) -> None:
     if "recorder" in nodes:
         nodes["recorder"].signal(signal.SIGINT)
         nodes["recorder"].wait(15.0)
+    for node in nodes.values():  # the rest (the live view): asked first, too
+        if node.poll() is None:
+            node.signal(signal.SIGINT)
+            node.wait(3.0)
     for node in nodes.values():  # no orphans, ever
         if node.poll() is None:
             node.signal(signal.SIGKILL)

@@ -85,6 +85,9 @@ def parse_args(argv=None):
     ap.add_argument("--domain", type=int, default=None,
                     help="ROS_DOMAIN_ID (default: a random private one in 70-101)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                    help="stream the graph to the Foxglove app while it runs (Foxglove "
+                         "WebSocket server on ws://localhost:PORT, default 8765)")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
     return ap.parse_args(argv)
@@ -138,6 +141,12 @@ def main(argv=None, repo: Path | None = None) -> int:
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
     try:
         order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
+        if args.live is not None:  # not waited for: the graph never depends on a viewer
+            nodes["live"] = NodeProcess("live", node_command("live", params_file,
+                                                             ["-p", f"port:={args.live}"]),
+                                        env, out / "logs")
+            print(f"run_sim: live view on ws://localhost:{args.live} (Foxglove: Open connection"
+                  " → Foxglove WebSocket; layout docs/foxglove/ulpes.json)", flush=True)
         for name in order:
             nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
             if name == "recorder":
