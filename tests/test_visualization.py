@@ -141,9 +141,11 @@ def _rosbags_store_from_schema(store, type_name: str, schema: str) -> None:
     store.register(types)
 
 
-def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path):
+@pytest.mark.parametrize("recorded", [True, False], ids=["from-the-recorder", "live-node"])
+def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     """run_sim --live: a headless client gets the server info, every channel with its ros2msg
-    schema, and data frames that rosbags decodes (from the advertised schemas alone)."""
+    schema, and data frames that rosbags decodes (from the advertised schemas alone). Recorded
+    runs serve it from the recorder, --no-record runs from the live node."""
     import asyncio
     import json
     import socket
@@ -155,8 +157,10 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path):
     with socket.socket() as s:  # a free port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = dict(os.environ, ROS_DOMAIN_ID="46", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = _run_sim(tmp_path / "live", env, "--no-record", "--no-plots", "--live", str(port),
+    env = dict(os.environ, ROS_DOMAIN_ID="46" if recorded else "47",
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    extra = () if recorded else ("--no-record",)
+    proc = _run_sim(tmp_path / "live", env, *extra, "--no-plots", "--live", str(port),
                     duration=6.0)
     wanted = ("/ulpes/plant/interaction", "/tf", "/robot_description", "/ulpes/inner/state")
 
@@ -221,3 +225,8 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path):
     urdf = store.deserialize_cdr(frames["/robot_description"][0][1], "std_msgs/msg/String").data
     assert ET.fromstring(urdf).get("name") == "ulpes"
     assert proc.returncode == 0
+    logs = {p.name for p in (tmp_path / "live" / "logs").iterdir()}
+    assert ("live.log" in logs) != recorded
+    if recorded:  # the live view did not disturb the recording
+        msgs = _read_with_rosbags(tmp_path / "live" / "bag")
+        assert len(msgs["/ulpes/plant/interaction"]) == 6000

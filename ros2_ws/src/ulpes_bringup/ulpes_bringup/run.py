@@ -111,6 +111,8 @@ def main(argv=None, repo: Path | None = None) -> int:
         raise SystemExit(f"run_sim: {out / 'bag'} already exists; choose another --out")
     (out / "logs").mkdir(parents=True, exist_ok=True)
     params = effective_parameters(scen_file, args, out)
+    if args.live is not None and not args.no_record:  # served by the recorder (live_node)
+        params["recorder"]["ros__parameters"]["live.port"] = args.live
     params_file = out / "params.yaml"
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     duration = params["plant"]["ros__parameters"].get("duration", 40.0)
@@ -141,10 +143,11 @@ def main(argv=None, repo: Path | None = None) -> int:
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
     try:
         order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
-        if args.live is not None:  # not waited for: the graph never depends on a viewer
+        if args.live is not None and args.no_record:  # not waited for: nothing depends on it
             nodes["live"] = NodeProcess("live", node_command("live", params_file,
                                                              ["-p", f"port:={args.live}"]),
                                         env, out / "logs")
+        if args.live is not None:
             print(f"run_sim: live view on ws://localhost:{args.live} (Foxglove: Open connection"
                   " → Foxglove WebSocket; layout docs/foxglove/ulpes.json)", flush=True)
         for name in order:

@@ -41,6 +41,7 @@ from ulpes_common.ros_params import declare_parameters, fail
 
 from . import __version__
 from .bag_sink import BagSink
+from .live_node import live_parameters, start_live_server
 from .bag_writer import (COMPRESSIONS, DURATION_INFINITE, BagExistsError, BagWriter,
                          DefinitionNotFoundError, full_type_name, message_definition,
                          qos_profile_dict)
@@ -73,6 +74,9 @@ PARAMETERS = (
     ParamSpec("ready.topic", "/ulpes/recorder/ready", "std_msgs/msg/Empty publisher created "
               "when the recorder is ready: a node can wait for it before its first step (no "
               "message lost to slow discovery); empty: none", ""),
+    # The live view (run_sim --live) served from here, where every message already arrives:
+    # no extra subscriber on the graph's per-step topics (see live_node).
+    *live_parameters("live."),
 )
 
 #: Subscriber history: deep enough that a 1 kHz topic can wait ~10 s for the writer thread.
@@ -132,7 +136,7 @@ class _Recording:
     """One recorded topic: its subscription and the sink key its bytes are queued under."""
 
     __slots__ = ("topic", "type_name", "definition", "msg_class", "subscription", "qos", "key",
-                 "received")
+                 "received", "live")
 
     def __init__(self, topic, type_name, definition, msg_class):
         self.topic, self.type_name, self.definition = topic, type_name, definition
@@ -141,6 +145,7 @@ class _Recording:
         self.qos: QoSProfile | None = None
         self.key: int | None = None
         self.received = 0
+        self.live = None  # the live view's callback for this topic, if it runs here
 
 
 class Recorder(Node):
@@ -174,6 +179,7 @@ class Recorder(Node):
         self._store_run_info(scenario_text)
         self._sink = BagSink(self._bag)
         self._sink.start()
+        self._live = start_live_server(self, p, "live.") if p["live.port"] >= 0 else None
 
         self._recordings: dict[str, _Recording] = {}
         self._pending: dict[str, None] = {}  # listed without a type: wait for the graph
@@ -226,6 +232,8 @@ class Recorder(Node):
                 self.get_logger().warn(f"not recording {topic}: type {type_name} unknown ({exc})")
             return
         rec = _Recording(topic, type_name, definition, msg_class)
+        if self._live is not None:
+            rec.live = self._live.add_topic(topic, type_name, definition)
         self._recordings[topic] = rec
         self._subscribe(rec, [i.qos_profile for i in self.get_publishers_info_by_topic(topic)])
 
@@ -238,11 +246,13 @@ class Recorder(Node):
         rec.qos = qos
         put = self._sink.put_clock if rec.type_name == "rosgraph_msgs/msg/Clock" else self._sink.put
 
-        def on_message(data: bytes, rec=rec, put=put) -> None:
+        def on_message(data: bytes, rec=rec, put=put, live=rec.live) -> None:
             if rec.key is None:
                 self._register(rec)
             rec.received += 1
             put((rec.key, data))
+            if live is not None:
+                live(data)
 
         rec.subscription = self.create_subscription(rec.msg_class, rec.topic, on_message, qos,
                                                     raw=True)
@@ -314,6 +324,8 @@ class Recorder(Node):
 
     def finish(self) -> int:
         """Close the bag; log and return the number of messages written."""
+        if self._live is not None:
+            self._live.stop()
         for rec in self._recordings.values():
             if rec.key is None:  # subscribed but silent: still list it in the bag, with 0
                 self._register(rec)
