@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
 """What the visual topics and the live view cost the lock-step graph: real-time factor of short
-Case-1 runs (no recorder, so only the graph and the viewer compete), alternating
+recorded Case-1 runs, alternating
 
     off    plant visualization.rate = 0 (no /tf, markers, description)
     vis    the default (50 Hz of sim time)
     live   the default + run_sim --live, a headless Foxglove client subscribed to every channel
+           (served by the recorder; with --no-record: no recorder, the live node serves it)
 
-    python3 scripts/bench_live_view.py [--duration 10] [--repeat 3]
+    python3 scripts/bench_live_view.py [--duration 10] [--repeat 3] [--no-record]
 
 Prints each run's real-time factor and the median per configuration. The machine has 2 cores:
 other load moves these numbers, so the configurations are interleaved run by run.
@@ -71,11 +72,12 @@ def _client(port: int, stop: threading.Event, counts: dict) -> None:
     asyncio.run(run())
 
 
-def run_once(kind: str, duration: float, scenario: Path, domain: int, work: Path) -> float:
-    out = work / f"{kind}-{domain}"
+def run_once(kind: str, duration: float, scenario: Path, domain: int, work: Path,
+             record: bool, i: int) -> float:
+    out = work / f"{kind}-{i}"
     cmd = [sys.executable, str(REPO / "scripts" / "run_sim.py"), "--scenario", str(scenario),
-           "--duration", str(duration), "--no-record", "--no-plots", "--quiet", "--out",
-           str(out), "--domain", str(domain)]
+           "--duration", str(duration), "--no-plots", "--quiet", "--out",
+           str(out), "--domain", str(domain)] + ([] if record else ["--no-record"])
     stop, counts, thread = threading.Event(), {}, None
     if kind == "live":
         port = _free_port()
@@ -99,6 +101,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--domain", type=int, default=88)
+    ap.add_argument("--no-record", action="store_true", help="runs without the recorder")
     args = ap.parse_args()
     import yaml
 
@@ -112,8 +115,10 @@ def main() -> int:
         for i in range(args.repeat):
             for kind in results:
                 scenario = off if kind == "off" else REPO / "scenarios" / "case1.yaml"
-                results[kind].append(run_once(kind, args.duration, scenario, args.domain, work))
-    print(f"median real-time factor over {args.repeat} runs of {args.duration:g} s sim:")
+                results[kind].append(run_once(kind, args.duration, scenario, args.domain, work,
+                                             not args.no_record, i))
+    print(f"median real-time factor over {args.repeat} runs of {args.duration:g} s sim "
+          f"({'no recorder' if args.no_record else 'recorded'}):")
     for kind, values in results.items():
         print(f"  {kind:5s} {statistics.median(values):.3f}   ({', '.join(f'{v:.3f}' for v in values)})")
     return 0

@@ -123,7 +123,9 @@ def cmd_animate(args) -> int:
                               progress=not args.quiet)
     except AnimationError as exc:
         raise SystemExit(f"inspect_bag: {exc}") from None
-    print(f"{out}: {frames} frames at {args.fps:g} fps ({out.stat().st_size / 2**20:.1f} MiB)")
+    rate = f" at {args.fps:g} fps" if frames > 1 else ""
+    print(f"{out}: {frames} frame{'s' if frames > 1 else ''}{rate} "
+          f"({out.stat().st_size / 2**20:.2f} MiB)")
     return 0
 
 
@@ -155,7 +157,8 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_repair)
     p = sub.add_parser("animate", help="an animation of the arms (GIF, or MP4 with ffmpeg)")
     p.add_argument("bag")
-    p.add_argument("--out", default="run.gif", help="run.gif (default) or run.mp4")
+    p.add_argument("--out", default="run.gif",
+                   help="run.gif (default), run.mp4 (needs ffmpeg), or frame.png (one still at --from)")
     p.add_argument("--speed", type=float, default=1.0, help="sim seconds per second (default 1)")
     p.add_argument("--from", dest="t_from", type=float, default=None, help="start, s sim")
     p.add_argument("--to", dest="t_to", type=float, default=None, help="end, s sim")

@@ -135,7 +135,8 @@ def _progress(i: int, n: int) -> None:
 def animate(bag_path: str | Path, out: str | Path = "run.gif", *, speed: float = 1.0,
             t_from: float | None = None, t_to: float | None = None, fps: float = DEFAULT_FPS,
             dpi: float = 80, size: float = 5.0, progress: bool = True) -> tuple[Path, int]:
-    """Write the animation of ``bag_path`` to ``out`` (.gif or .mp4); returns (path, frames).
+    """Write the animation of ``bag_path`` to ``out`` (.gif or .mp4; .png: one still frame at
+    ``t_from``); returns (path, frames).
 
     ``speed``: sim seconds per second of animation; ``t_from``/``t_to``: sim-time window (default
     the whole run)."""
@@ -148,8 +149,9 @@ def animate(bag_path: str | Path, out: str | Path = "run.gif", *, speed: float =
 
     out = Path(out)
     suffix = out.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise AnimationError(f"--out must end in .gif or .mp4, got {out.name}")
+    if suffix not in (".gif", ".mp4", ".png"):
+        raise AnimationError(f"--out must end in .gif, .mp4 or .png (one still frame, at "
+                             f"--from), got {out.name}")
     if suffix == ".mp4" and not (shutil.which("ffmpeg")
                                  and animation.writers.is_available("ffmpeg")):
         raise AnimationError("an .mp4 needs the ffmpeg program, which is not installed here "
@@ -158,7 +160,7 @@ def animate(bag_path: str | Path, out: str | Path = "run.gif", *, speed: float =
     run = _Run(Bag(bag_path))
     t0 = run.t[0] if t_from is None else max(float(t_from), run.t[0])
     t1 = run.t[-1] if t_to is None else min(float(t_to), run.t[-1])
-    times = frame_times(t0, t1, speed, fps)
+    times = frame_times(t0, t1, speed, fps) if suffix != ".png" else np.array([t0])
     idx = _Run._index(run.t, times)
 
     reach = max(sum(run.exo_l), sum(run.pat_l)) * 1.08
@@ -209,10 +211,15 @@ def animate(bag_path: str | Path, out: str | Path = "run.gif", *, speed: float =
         text.set_text(label)
         return exo_line, pat_line, trail, desired, straps, text
 
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".png":  # a still: the frame at t_from
+        draw(0)
+        fig.savefig(out)
+        plt.close(fig)
+        return out, 1
     anim = animation.FuncAnimation(fig, draw, frames=len(times), blit=False)
     writer = (animation.PillowWriter(fps=fps) if suffix == ".gif"
               else animation.FFMpegWriter(fps=fps))
-    out.parent.mkdir(parents=True, exist_ok=True)
     anim.save(str(out), writer=writer, progress_callback=_progress if progress else None)
     plt.close(fig)
     return out, len(times)

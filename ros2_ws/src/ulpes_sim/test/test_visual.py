@@ -134,3 +134,17 @@ def test_marker_array_bytes_decode_with_rclpy():
     again = serialization.serialize_message(msg)
     assert len(data) <= len(again) <= len(data) + 8
     assert serialization.deserialize_message(again, MarkerArray) == msg
+
+
+def test_visualization_parameters_are_documented():
+    from pathlib import Path
+
+    pytest.importorskip("tf2_msgs.msg")
+    from ulpes_common.paramspec import doc_table
+    from ulpes_sim.plant_node import NODE_PARAMS
+    from ulpes_sim.visualization import VISUALIZATION_PARAMS
+
+    assert all(s in NODE_PARAMS for s in VISUALIZATION_PARAMS)
+    assert all(s.name.startswith("visualization.") for s in VISUALIZATION_PARAMS)
+    doc = (Path(__file__).resolve().parent.parent / "doc" / "plant.md").read_text()
+    assert doc_table(VISUALIZATION_PARAMS) in doc, "doc/plant.md's visualization table is stale"
