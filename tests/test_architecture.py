@@ -17,9 +17,9 @@ SRC = Path(__file__).resolve().parent.parent / "ros2_ws" / "src"
 #: The ROS adapters: node modules and the plumbing that wires ParamSpecs and executors to rclpy.
 ADAPTERS = {
     "ulpes_common/ros_params.py", "ulpes_common/node_runtime.py", "ulpes_common/topics.py",
-    "ulpes_sim/plant_node.py",
+    "ulpes_sim/plant_node.py", "ulpes_sim/visualization.py",
     "ulpes_control/outer_loop_node.py", "ulpes_control/inner_loop_node.py",
-    "ulpes_record/recorder_node.py", "ulpes_record/bench_recorder.py",
+    "ulpes_record/recorder_node.py", "ulpes_record/bench_recorder.py", "ulpes_record/live_node.py",
 }
 #: package -> the packages of ours it may import (ulpes_msgs only from its adapters).
 ALLOWED = {

@@ -30,6 +30,7 @@ MODULE_KEYS = {
     "mcap_ros2": "mcap-ros2-support",
     "zstandard": "mcap-ros2-support",
     "lz4": "mcap-ros2-support",
+    "foxglove": "python3-foxglove-sdk-pip",
 }
 
 

@@ -22,6 +22,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <!-- mcap-ros2-support brings mcap, which requires zstandard and lz4 (no rosdep keys of their own) -->
 
   <test_depend>python3-pytest</test_depend>
