@@ -15,7 +15,6 @@ other load moves these numbers, so the configurations are interleaved run by run
 import argparse
 import asyncio
 import json
-import os
 import socket
 import statistics
 import subprocess
@@ -56,7 +55,7 @@ def _client(port: int, stop: threading.Event, counts: dict) -> None:
             while not stop.is_set():
                 try:
                     msg = await asyncio.wait_for(ws.recv(), 0.5)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 except websockets.ConnectionClosed:
                     return
@@ -120,7 +119,8 @@ def main() -> int:
     print(f"median real-time factor over {args.repeat} runs of {args.duration:g} s sim "
           f"({'no recorder' if args.no_record else 'recorded'}):")
     for kind, values in results.items():
-        print(f"  {kind:5s} {statistics.median(values):.3f}   ({', '.join(f'{v:.3f}' for v in values)})")
+        each = ", ".join(f"{v:.3f}" for v in values)
+        print(f"  {kind:5s} {statistics.median(values):.3f}   ({each})")
     return 0
 
 

@@ -41,6 +41,7 @@ def main() -> int:
         if args.subscribed:
             from tf2_msgs.msg import TFMessage
             from visualization_msgs.msg import MarkerArray
+
             from ulpes_common import topics
             node.create_subscription(TFMessage, topics.TF, lambda m: None, 10, raw=True)
             node.create_subscription(MarkerArray, topics.VISUALIZATION_MARKERS, lambda m: None,

@@ -3,7 +3,6 @@ not our code), the animation made from the bag alone, and the live Foxglove serv
 import math
 import os
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import pytest
 

@@ -6,7 +6,7 @@ is zero/empty (action ADD, lifetime 0 = until replaced, no texture or mesh).
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from .cdr import CdrWriter
 

@@ -63,7 +63,8 @@ class _Run:
         inter = cols.get(topics.INTERACTION)
         if inter is not None:
             idx = self._index(np.asarray(inter["header.stamp"], dtype=float), self.t)
-            self.tau_s = np.column_stack([inter["assist_torque[0]"], inter["assist_torque[1]"]])[idx]
+            tau = np.column_stack([inter["assist_torque[0]"], inter["assist_torque[1]"]])
+            self.tau_s = tau[idx]
             self.k_m = np.asarray(inter["movement_capability"])[idx]
         else:
             self.tau_s, self.k_m = np.zeros((len(self.t), 2)), None

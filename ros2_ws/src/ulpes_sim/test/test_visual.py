@@ -47,7 +47,8 @@ def test_urdf_has_both_arms_with_the_joint_state_names():
 
 @pytest.mark.parametrize("theta", POSES)
 def test_composed_frames_give_the_forward_kinematics(theta):
-    tfs = (visual.static_transforms(EXO_L, PAT_L) + list(visual.arm_transforms("exo", theta, EXO_L[0]))
+    tfs = (visual.static_transforms(EXO_L, PAT_L)
+           + list(visual.arm_transforms("exo", theta, EXO_L[0]))
            + list(visual.arm_transforms("patient", theta, PAT_L[0])))
     for arm, (l1, l2) in (("exo", EXO_L), ("patient", PAT_L)):
         (x, y, z), q = visual.compose(tfs, f"{arm}_endpoint")

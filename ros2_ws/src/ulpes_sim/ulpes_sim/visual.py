@@ -20,11 +20,19 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 # Marker bytes live in ulpes_common (the outer loop draws the path with them too).
-from ulpes_common.markers import (CYLINDER, LINE_LIST, LINE_STRIP, SPHERE,  # noqa: F401
-                                  TEXT_VIEW_FACING, MarkerSpec, encode_marker_array)
+from ulpes_common.markers import (  # noqa: F401
+    CYLINDER,
+    LINE_LIST,
+    LINE_STRIP,
+    SPHERE,
+    TEXT_VIEW_FACING,
+    MarkerSpec,
+    encode_marker_array,
+)
 
 WORLD_FRAME = "world"
 ARMS = ("exo", "patient")
@@ -101,7 +109,8 @@ def robot_description(exo_lengths: Sequence[float], patient_lengths: Sequence[fl
                   ("endpoint_joint", "fixed", frame(arm, "forearm"), "endpoint", l2))
         for jname, jtype, parent, child, x in joints:
             axis = '<axis xyz="0 0 1"/>' if jtype == "continuous" else ""
-            out.append(f'  <joint name="{frame(arm, jname)}" type="{jtype}"><parent link="{parent}"/>'
+            out.append(f'  <joint name="{frame(arm, jname)}" type="{jtype}">'
+                       f'<parent link="{parent}"/>'
                        f'<child link="{frame(arm, child)}"/><origin xyz="{_g(x)} 0 0"/>{axis}'
                        '</joint>\n')
     out.append("</robot>\n")

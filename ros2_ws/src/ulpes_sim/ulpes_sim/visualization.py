@@ -120,7 +120,7 @@ class PlantVisualization:
         qe, qp = m.true_exo_position, m.true_patient_position
         moving = (visual.arm_transforms("exo", qe, self._exo_l[0])
                   + visual.arm_transforms("patient", qp, self._pat_l[0]))
-        for msg, t in zip(self._tf.transforms, moving):
+        for msg, t in zip(self._tf.transforms, moving, strict=True):
             topics.ns_to_stamp(stamp_ns, msg.header.stamp)
             _fill_transform(msg, t)
         self._pub_tf.publish(self._tf)
