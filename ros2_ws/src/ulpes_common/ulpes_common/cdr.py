@@ -2,7 +2,8 @@
 
 rclpy's message conversion costs ~10 µs per nested message (a MarkerArray of a few markers and a
 100-point line: ~130 µs); ``publisher.publish(bytes)`` of the same payload built here costs a few
-µs and gives the exact bytes (no padding: ENVIRONMENT notes), so recordings stay byte-exact.
+µs and gives the exact bytes (rclpy's serializer leaves uninitialised padding: docs/environment.md,
+"Recording gotchas"), so recordings stay byte-exact.
 Alignment is relative to the payload start (after the 4-byte encapsulation header), as in Fast
 DDS's CDR: each primitive aligned to its size, 8 at most.
 """
