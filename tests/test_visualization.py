@@ -229,3 +229,35 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     if recorded:  # the live view did not disturb the recording
         msgs = _read_with_rosbags(tmp_path / "live" / "bag")
         assert len(msgs["/ulpes/plant/interaction"]) == 6000
+
+
+def test_visualization_rate_zero_creates_no_visual_publisher():
+    """visualization.rate = 0: no /robot_description, /tf or markers at all (and the hook is a
+    no-op); the default creates them, transient-local so a late recorder gets the first ones."""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy
+
+    from ulpes_sim.plant_model import Plant
+    from ulpes_sim.visualization import VISUALIZATION_PARAMS, PlantVisualization
+
+    defaults = {s.name: s.default for s in VISUALIZATION_PARAMS}
+    rclpy.init()
+    try:
+        node = Node("vis_rate_test")
+        with Plant() as plant:
+            off = PlantVisualization(node, plant, {**defaults, "visualization.rate": 0.0})
+            assert not off.enabled
+            off.after_step(20, None, None)
+            for topic in ("/tf", "/tf_static", "/robot_description",
+                          "/ulpes/visualization/markers"):
+                assert node.get_publishers_info_by_topic(topic) == [], topic
+            on = PlantVisualization(node, plant, defaults)
+            assert on.enabled
+            infos = node.get_publishers_info_by_topic("/tf")
+            assert len(infos) == 1
+            assert infos[0].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            assert len(node.get_publishers_info_by_topic("/robot_description")) == 1
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
