@@ -111,33 +111,31 @@ class LiveServer:
         self.server.stop()
 
 
-def live_parameters(prefix: str = "") -> tuple[ParamSpec, ...]:
-    """The live view's parameters (``live.*`` in the recorder, bare in the live node)."""
+def live_parameters(default_port: int = -1) -> tuple[ParamSpec, ...]:
+    """The live view's parameters ``live.*`` (the recorder: off by default; the live node: 8765)."""
     return (
-        ParamSpec(f"{prefix}port", 8765 if not prefix else -1,
-                  "TCP port of the Foxglove WebSocket server (0: any free port"
-                  + ("; -1: no live view)" if prefix else ")"), low=-1 if prefix else 0,
-                  high=65535),
-        ParamSpec(f"{prefix}host", "127.0.0.1", "address the server binds (0.0.0.0: every "
+        ParamSpec("live.port", default_port, "TCP port of the Foxglove WebSocket server (0: any "
+                  "free port; -1: no live view)", low=-1, high=65535),
+        ParamSpec("live.host", "127.0.0.1", "address the server binds (0.0.0.0: every "
                   "interface)"),
-        ParamSpec(f"{prefix}rate", DEFAULT_RATE, "most messages forwarded per wall second and "
+        ParamSpec("live.rate", DEFAULT_RATE, "most messages forwarded per wall second and "
                   "topic (the per-step topics; /tf and the markers pass whole)", "Hz",
                   low=0.0, high=10000.0, low_open=True),
     )
 
 
-def start_live_server(node, p: dict, prefix: str = ""):
-    """A LiveServer from the node's parameters, with the replay timer; stops the node with a
-    parameter error if the port cannot be bound."""
+def start_live_server(node, p: dict):
+    """A LiveServer from the node's ``live.*`` parameters, with the replay timer; stops the node
+    with a parameter error if the port cannot be bound."""
     try:
-        live = LiveServer(p[f"{prefix}host"], p[f"{prefix}port"], p[f"{prefix}rate"])
+        live = LiveServer(p["live.host"], p["live.port"], p["live.rate"])
     except Exception as exc:  # port in use, bad address
-        fail(node, ParameterError(f"{prefix}port", p[f"{prefix}port"],
-                                  f"a free port on {p[f'{prefix}host']} ({exc})"))
+        fail(node, ParameterError("live.port", p["live.port"],
+                                  f"a free port on {p['live.host']} ({exc})"))
     node.create_timer(REPLAY_PERIOD, live.replay_latched,
                       clock=Clock(clock_type=ClockType.STEADY_TIME))
     node.get_logger().info(f"live view: Foxglove WebSocket server on "
-                           f"ws://{p[f'{prefix}host']}:{live.port}")
+                           f"ws://{p['live.host']}:{live.port}")
     return live
 
 
@@ -155,14 +153,17 @@ class LiveView(Node):
         super().__init__("live")
         from .recorder_node import DEFAULT_TOPICS, message_class, parse_topic_entry
 
-        specs = live_parameters() + (
-            ParamSpec("topics", list(DEFAULT_TOPICS), "topics to serve, each "
+        specs = live_parameters(8765) + (
+            ParamSpec("live.topics", list(DEFAULT_TOPICS), "topics to serve, each "
                       "'/name:pkg/msg/Type'"),)
         p = declare_parameters(self, specs)
         try:
-            entries = [parse_topic_entry(e) for e in p["topics"]]
+            entries = [parse_topic_entry(e) for e in p["live.topics"]]
         except ValueError as exc:
-            fail(self, ParameterError("topics", list(p["topics"]), f"'/name:pkg/msg/Type' ({exc})"))
+            fail(self, ParameterError("live.topics", list(p["live.topics"]),
+                                      f"'/name:pkg/msg/Type' ({exc})"))
+        if p["live.port"] < 0:
+            fail(self, ParameterError("live.port", p["live.port"], "a port in [0, 65535]"))
         self.live = start_live_server(self, p)
         self._subscriptions = []
         for topic, type_name in entries:
