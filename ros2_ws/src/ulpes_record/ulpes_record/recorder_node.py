@@ -29,8 +29,13 @@ from pathlib import Path
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
@@ -41,10 +46,17 @@ from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
 from .bag_sink import BagSink
+from .bag_writer import (
+    COMPRESSIONS,
+    DURATION_INFINITE,
+    BagExistsError,
+    BagWriter,
+    DefinitionNotFoundError,
+    full_type_name,
+    message_definition,
+    qos_profile_dict,
+)
 from .live_node import live_parameters, start_live_server
-from .bag_writer import (COMPRESSIONS, DURATION_INFINITE, BagExistsError, BagWriter,
-                         DefinitionNotFoundError, full_type_name, message_definition,
-                         qos_profile_dict)
 
 #: ``/topic:pkg/msg/Type`` entries of the graph contract, subscribed before anything publishes.
 DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in
