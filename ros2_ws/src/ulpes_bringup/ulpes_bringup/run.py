@@ -19,6 +19,7 @@ from ulpes_bringup.nodes import (
     DEFAULT_COMPOSITION,
     GRAPH_PROCESS,
     RECORDER_IN_GRAPH,
+    node_command,
     process_plan,
 )
 from ulpes_bringup.processes import NodeProcess, stop_all
@@ -117,6 +118,9 @@ def parse_args(argv=None):
                          "Same topics, QoS, parameters and, for the same seed, the same bag. "
                          f"Default: {DEFAULT_COMPOSITION} (the fastest, for runs and studies); "
                          "per-node to run a node elsewhere or to watch one node's process")
+    ap.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                    help="stream the graph to the Foxglove app while it runs (Foxglove "
+                         "WebSocket server on ws://localhost:PORT, default 8765)")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
     return ap.parse_args(argv)
@@ -168,6 +172,8 @@ def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> Non
     rec["run.info"] = json.dumps({"scenario": scenario_name, "law": inner.get("law", "uptac"),
                                   "seed": plant.get("seed", 0), "duration": plant.get("duration"),
                                   "command": " ".join(sys.argv)})
+    if getattr(args, "live", None) is not None and not args.no_record:
+        rec["live.port"] = args.live  # the live view served by the recorder (live_node)
 
 
 def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
@@ -270,6 +276,13 @@ def main(argv=None, repo: Path | None = None) -> int:
         return None
 
     try:
+        if args.live is not None and args.no_record:  # not waited for: nothing depends on it
+            nodes["live"] = NodeProcess("live", node_command("live", params_file,
+                                                             ["-p", f"live.port:={args.live}"]),
+                                        env, out / "logs")
+        if args.live is not None:
+            print(f"run_sim: live view on ws://localhost:{args.live} (Foxglove: Open connection"
+                  " → Foxglove WebSocket; layout docs/foxglove/ulpes.json)", flush=True)
         for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
                                         RECORDER_IN_GRAPH):
             nodes[name] = NodeProcess(name, argv_, env, out / "logs")

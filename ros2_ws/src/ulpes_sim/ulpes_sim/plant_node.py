@@ -40,6 +40,7 @@ from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, refuse_undeclared
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
 from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant, PlantDiverged
+from ulpes_sim.visualization import VISUALIZATION_PARAMS, PlantVisualization
 
 #: Parameters of the node's plumbing (the physics parameters are PLANT_PARAMS).
 NODE_PARAMS = (
@@ -63,6 +64,7 @@ NODE_PARAMS = (
     ParamSpec("diagnostics.period", 1.0, "sim time between /diagnostics summaries", "s",
               low=0.0, low_open=True),
     EXECUTOR_PARAM,
+    *VISUALIZATION_PARAMS,
 )
 
 #: Old names of renamed parameters -> their names now (refused with that hint).
@@ -119,6 +121,7 @@ class PlantNode(Node):
                               topics.INTERACTION: self._pub_interaction}
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
+        self._vis = PlantVisualization(self, self.plant, p)  # /robot_description, /tf, markers
 
         self._step = 0
         self._command = None       # effort answering the pending step
@@ -219,6 +222,7 @@ class PlantNode(Node):
             self._finish()
         else:
             self._publish_state()
+            self._vis.after_step(self._step, rec, ref)  # after the state: off the critical path
 
     def _finish(self, code: int = 0, reason: str = "duration reached") -> None:
         if self._finished:
