@@ -37,7 +37,9 @@ def test_assist_reference(frame):
     m.position, m.velocity = [0.5, 1.5], [-0.25, 0.125]
     m.acceleration, m.assist_torque = [9.0, 8.0], [1e-3, -2e-3]
     v = wire.assist_reference(serialize_message(m))
-    assert v == (3_000_000_007, (0.5, 1.5), (-0.25, 0.125), (1e-3, -2e-3))
+    assert v == (3_000_000_007, (0.5, 1.5), (-0.25, 0.125), (1e-3, -2e-3), 5, 6.0,
+                 (0.4, -0.1, 0.0))
+    assert (v.endpoint_desired.x, v.endpoint_desired.y) == (0.4, -0.1)
 
 
 @pytest.mark.parametrize("frame", FRAMES)

@@ -37,12 +37,23 @@ class JointStateView(NamedTuple):
     effort: tuple
 
 
+class PointView(NamedTuple):
+    """geometry_msgs/Point."""
+    x: float
+    y: float
+    z: float
+
+
 class AssistReferenceView(NamedTuple):
-    """ulpes_msgs/AssistReference: the fields the plant and the inner loop use."""
+    """ulpes_msgs/AssistReference: the fields the plant (physics, visualisation) and the inner
+    loop use."""
     stamp_ns: int
     position: tuple
     velocity: tuple
     assist_torque: tuple
+    cycle: int
+    cycle_duration: float
+    endpoint_desired: PointView
 
 
 class InteractionView(NamedTuple):
@@ -103,11 +114,12 @@ def joint_state(data: bytes) -> JointStateView:
 def assist_reference(data: bytes) -> AssistReferenceView:
     try:
         stamp, o = _header(data)
-        o = _align(_align(o, 4) + 4, 8)  # uint32 cycle, then the float64s
-        v = _ASSIST.unpack_from(data, o)
+        o = _align(o, 4)
+        (cycle,) = _U32.unpack_from(data, o)
+        v = _ASSIST.unpack_from(data, _align(o + 4, 8))  # then the float64s
     except struct.error as exc:
         raise WireError(f"ulpes_msgs/AssistReference: {exc}") from None
-    return AssistReferenceView(stamp, v[5:7], v[7:9], v[11:13])
+    return AssistReferenceView(stamp, v[5:7], v[7:9], v[11:13], cycle, v[0], PointView(*v[2:5]))
 
 
 def interaction(data: bytes) -> InteractionView:
