@@ -8,12 +8,12 @@ import argparse
 import datetime
 import json
 import os
-import random
 import signal
 import sys
 import time
 from pathlib import Path
 
+from ulpes_bringup import domains
 from ulpes_bringup.nodes import NODE_ORDER, node_command
 from ulpes_bringup.processes import NodeProcess, stop_all
 from ulpes_bringup.scenario import effective_parameters, scenario_path
@@ -83,7 +83,11 @@ def parse_args(argv=None):
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
     ap.add_argument("--no-plots", action="store_true", help="do not write the PNG figures")
     ap.add_argument("--domain", type=int, default=None,
-                    help="ROS_DOMAIN_ID (default: a random private one in 70-101)")
+                    help="ROS_DOMAIN_ID (default: one reserved host-wide in --domain-range)")
+    ap.add_argument("--domain-range", default=None, metavar="LO-HI",
+                    help=f"IDs to reserve from (default: ${domains.RANGE_ENV}, else 70-101)")
+    ap.add_argument("--domain-wait", type=float, default=300.0, metavar="S",
+                    help="wall seconds to wait for a free ID when all are in use (default 300)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
@@ -113,7 +117,12 @@ def main(argv=None, repo: Path | None = None) -> int:
     duration = params["plant"]["ros__parameters"].get("duration", 40.0)
 
     env = dict(os.environ)
-    domain = args.domain if args.domain is not None else random.randint(70, 101)
+    try:  # held until this process exits: no other run on this host gets the same ID
+        reservation = domains.domain_for_run(args.domain, args.domain_range, args.domain_wait,
+                                             say=lambda m: print(m, file=sys.stderr, flush=True))
+    except (domains.NoFreeDomain, ValueError) as exc:
+        raise SystemExit(f"run_sim: {exc}")
+    domain = reservation.domain
     env["ROS_DOMAIN_ID"] = str(domain)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)

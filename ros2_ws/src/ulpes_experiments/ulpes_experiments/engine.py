@@ -1,0 +1,304 @@
+"""Ray as the studies' engine: every run of a study is one Ray task that runs one graph.
+
+- :func:`connect`: no address → ``ray.init()`` starts a local instance sized to this machine,
+  with :data:`GRAPH_SLOTS` = :func:`graph_slots` (one per core, at most one per free ROS domain
+  ID); ``--ray-address ADDR`` or ``RAY_ADDRESS`` → an existing cluster, whose nodes declare their
+  own slots (``scripts/ray_node.py`` starts a node with them).
+- Each task asks for one CPU and one graph slot, so a node never runs more graphs than it has
+  cores or domain IDs; run_sim then reserves its domain host-wide (ulpes_bringup.domains), which
+  also keeps graphs of two Ray nodes on one host apart.
+- A task runs :func:`ulpes_experiments.runner.run_graph` into the study's ``--out`` (on a cluster,
+  a filesystem every node mounts at the same path, like the repository itself), applies the
+  study's analysis to the bag where it was written, and returns the summary: the tables need
+  nothing else from the node.
+- :func:`run_jobs` submits a study's runs (all at once, or one at a time with ``serial``),
+  prints one progress line (done/total, failures, ETA), turns a failed task into a failed run,
+  and on Ctrl-C cancels the outstanding tasks (each stops its run_sim with SIGINT; force-killed
+  after a grace period), then shuts a local instance down: no Ray or graph process is left.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+from ulpes_experiments.runner import TAG, RunSpec, read_summary, reusable, run_graph
+from ulpes_experiments.tables import duration_text
+
+GRAPH_SLOTS = "ulpes_graph_slots"
+CANCEL_GRACE = 60.0  # wall seconds the cancelled runs get to stop their graphs cleanly
+
+
+@dataclasses.dataclass
+class Job:
+    """One run of a study: what (``spec``), where (``run_dir``), and ``analyse(summary) -> dict``
+    (a module-level function, run where the bag is; its result lands in ``summary["analysis"]``)."""
+
+    name: str
+    spec: RunSpec
+    run_dir: Path
+    analyse: Callable[[dict], dict] | None = None
+    timeout: float | None = None
+    retries: int = 2
+
+
+def graph_slots(cores: int | None = None, domains=None) -> int:
+    """Concurrent graphs this host can take: one per core (a lock-step graph keeps about one core
+    busy: its three nodes take turns, the recorder adds ~0.35), at most one per free domain ID."""
+    from ulpes_bringup.domains import free_domains, parse_range
+
+    cores = cores or os.cpu_count() or 1
+    free = len(free_domains(domains if domains is not None else parse_range()))
+    return max(1, min(cores, free))
+
+
+def connect(address: str | None = None, slots: int | None = None) -> str:
+    """Join the cluster at ``address`` (or $RAY_ADDRESS), else start a local instance. Returns a
+    description of what it connected to."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if ray.is_initialized():
+        return describe()
+    common = dict(logging_level="WARNING", log_to_driver=False)
+    if address:
+        ray.init(address=address, **common)
+        if not ray.cluster_resources().get(GRAPH_SLOTS):
+            ray.shutdown()
+            raise SystemExit(
+                f"studies: the Ray cluster at {address} has no '{GRAPH_SLOTS}' resource, so no "
+                "run could be placed: start its nodes with scripts/ray_node.py (or ray start "
+                f"--resources '{{\"{GRAPH_SLOTS}\": N}}', N = concurrent graphs per host)")
+    else:
+        os.environ.pop("RAY_ADDRESS", None)
+        ray.init(num_cpus=os.cpu_count() or 1,
+                 resources={GRAPH_SLOTS: slots or graph_slots()}, include_dashboard=False,
+                 object_store_memory=200 * 2**20, **common)
+    return describe()
+
+
+def describe() -> str:
+    import ray
+
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    slots = int(ray.cluster_resources().get(GRAPH_SLOTS, 0))
+    return f"Ray: {len(nodes)} node{'s' * (len(nodes) != 1)}, {slots} graph slots"
+
+
+def shutdown() -> None:
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+# ----- the task --------------------------------------------------------------------------------
+def execute(job: Job, repo: Path, reuse: bool = False) -> dict:
+    """Run one job here (in a Ray worker, or the driver): the graph, then the analysis."""
+    summary = run_graph(job.spec, job.run_dir, repo, job.timeout, job.retries, reuse=reuse)
+    summary[TAG]["host"] = socket.gethostname()
+    try:
+        import ray
+        if ray.is_initialized():
+            summary[TAG]["ray_node"] = ray.get_runtime_context().get_node_id()
+    except Exception:  # not in Ray
+        pass
+    return with_analysis(job, summary)
+
+
+def with_analysis(job: Job, summary: dict) -> dict:
+    if job.analyse is not None and summary.get("bag") and Path(summary["bag"]).exists():
+        try:
+            summary["analysis"] = job.analyse(summary)
+        except Exception as exc:  # a damaged bag must not stop the study
+            summary["analysis_error"] = f"{type(exc).__name__}: {exc}"
+    return summary
+
+
+_REMOTE = None
+
+
+def _remote():
+    global _REMOTE
+    if _REMOTE is None:
+        import ray
+        _REMOTE = ray.remote(num_cpus=1, resources={GRAPH_SLOTS: 1}, max_retries=0)(execute)
+    return _REMOTE
+
+
+def failed_summary(job: Job, reason: str) -> dict:
+    """A run whose task itself failed (worker died, node lost): a failed result with the reason."""
+    summary = read_summary(job.run_dir)
+    summary.setdefault("run_folder", str(job.run_dir))
+    summary[TAG] = dict(job.spec.key_fields(), scenario_name=job.spec.scenario_name,
+                        key=job.spec.key(), status="failed", reason=reason, reused=False,
+                        recording_complete=False)
+    return summary
+
+
+# ----- progress --------------------------------------------------------------------------------
+class Progress:
+    """One line per study: ``sweep: 12/45 done (3 reused), 1 failed, 2 running, 2m05s, ETA 6m``.
+    Rewritten in place on a terminal; a log gets one line per finished run."""
+
+    def __init__(self, study: str, total: int, stream=None, now=time.monotonic):
+        self.study, self.total, self.now = study, total, now
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = now()
+        self.done = self.reused = self.failed = self.running = 0
+        self._tty = getattr(self.stream, "isatty", lambda: False)()
+        self._width = 0
+
+    def eta(self) -> float | None:
+        fresh = self.done - self.reused
+        if fresh <= 0:
+            return None
+        return (self.now() - self.t0) / fresh * (self.total - self.done)
+
+    def line(self) -> str:
+        parts = [f"{self.study}: {self.done}/{self.total} done"]
+        if self.reused:
+            parts[0] += f" ({self.reused} reused)"
+        parts.append(f"{self.failed} failed")
+        if self.running:
+            parts.append(f"{self.running} running")
+        parts.append(f"{duration_text(self.now() - self.t0)}")
+        if self.done < self.total:
+            parts.append(f"ETA {duration_text(self.eta())}")
+        return ", ".join(parts)
+
+    def finished(self, summary: dict, name: str = "") -> None:
+        exp = summary.get(TAG) or {}
+        self.done += 1
+        self.reused += bool(exp.get("reused"))
+        bad = exp.get("status") != "ok"
+        self.failed += bad
+        note = f"   last: {name} {exp.get('status')}" if name else ""
+        if bad and exp.get("reason"):
+            note += f" ({exp['reason']})"
+        self.show(note)
+
+    def show(self, note: str = "") -> None:
+        text = self.line()
+        if self._tty:
+            full = text + note[:max(0, 150 - len(text))]
+            self.stream.write("\r" + full.ljust(self._width))
+            self._width = len(full)
+        else:
+            self.stream.write(text + note + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._tty and self._width:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ----- a study ---------------------------------------------------------------------------------
+def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
+             serial: bool = False, stream=None) -> list[dict]:
+    """Run every job as a Ray task (connect first); the summaries in job order. Reused runs
+    (same key, finished) are not submitted. KeyboardInterrupt cancels everything outstanding,
+    shuts a local instance down and propagates."""
+    import ray
+
+    progress = Progress(study, len(jobs), stream)
+    results: list[dict | None] = [None] * len(jobs)
+    todo = []
+    for i, job in enumerate(jobs):
+        old = reusable(Path(job.run_dir), job.spec.key()) if reuse else None
+        if old is not None:
+            results[i] = with_analysis(job, old)
+            progress.finished(results[i], job.name)
+        else:
+            todo.append(i)
+    remote = _remote()
+    pending: dict = {}
+    queue = list(todo)
+    repo = Path(repo).resolve()
+    try:
+        while queue or pending:
+            while queue and (not serial or not pending):
+                i = queue.pop(0)
+                pending[remote.remote(jobs[i], repo, False)] = i
+            progress.running = len(pending)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            for ref in ready:
+                i = pending.pop(ref)
+                try:
+                    results[i] = ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    results[i] = failed_summary(jobs[i], _short(exc))
+                progress.running = len(pending)
+                progress.finished(results[i], jobs[i].name)
+            if not ready and progress._tty:
+                progress.show()
+    except KeyboardInterrupt:
+        progress.close()
+        cancel(list(pending), stream=progress.stream)
+        raise
+    finally:
+        progress.close()
+    return results  # type: ignore[return-value]
+
+
+def cancel(refs: list, stream=None, grace: float = CANCEL_GRACE) -> None:
+    """Cancel tasks: KeyboardInterrupt in each running one (its run_sim gets SIGINT and stops
+    its graph), then force-kill what is left after ``grace``; then shut a local instance down."""
+    import ray
+
+    stream = stream if stream is not None else sys.stderr
+    if refs:
+        stream.write(f"studies: interrupted; cancelling {len(refs)} outstanding runs "
+                     f"(stopping their graphs, up to {grace:.0f} s; Ctrl-C again to kill)\n")
+        stream.flush()
+        for r in refs:
+            ray.cancel(r, force=False)
+        try:
+            deadline = time.monotonic() + grace
+            left = refs
+            while left and time.monotonic() < deadline:
+                _, left = ray.wait(left, num_returns=len(left), timeout=1.0)
+        except KeyboardInterrupt:
+            pass
+        for r in refs:
+            try:
+                ray.cancel(r, force=True)
+            except Exception:
+                pass
+    shutdown()
+
+
+def _short(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"Ray task failed: {type(exc).__name__}: {text[-1] if text else ''}"[:300]
+
+
+# ----- command lines ---------------------------------------------------------------------------
+def add_arguments(ap) -> None:
+    """The options every study script takes."""
+    ap.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="run on the Ray cluster at ADDR (default: $RAY_ADDRESS, else a local "
+                         "instance sized to this machine)")
+    ap.add_argument("--serial", action="store_true",
+                    help="one run at a time (still a Ray task; for timing comparisons)")
+    ap.add_argument("--slots", type=int, default=None,
+                    help="concurrent graphs of the local instance (default: min(cores, free ROS "
+                         "domain IDs))")
+    ap.add_argument("--composition", default=None,
+                    help="run_sim --composition for every run (default: run_sim's own)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep run folders that finished with exactly the same parameters")
+
+
+def start(args, study: str, stream=None) -> None:
+    stream = stream if stream is not None else sys.stderr
+    t0 = time.monotonic()
+    what = connect(args.ray_address, args.slots)
+    stream.write(f"{study}: {what}{' (serial)' if args.serial else ''}, connected in "
+                 f"{time.monotonic() - t0:.1f} s\n")
+    stream.flush()
