@@ -142,7 +142,8 @@ def failed_summary(job: Job, reason: str) -> dict:
 
 # ----- progress --------------------------------------------------------------------------------
 class Progress:
-    """One line per study: ``sweep: 12/45 done (3 reused), 1 failed, 2 running, 2m05s, ETA 6m``.
+    """One line per study: ``sweep: 12/45 done (3 reused), 1 failed, 4 pending, 2m05s, ETA 6m``
+    (pending = submitted, running or waiting for a graph slot).
     Rewritten in place on a terminal; a log gets one line per finished run."""
 
     def __init__(self, study: str, total: int, stream=None, now=time.monotonic):
@@ -165,7 +166,7 @@ class Progress:
             parts[0] += f" ({self.reused} reused)"
         parts.append(f"{self.failed} failed")
         if self.running:
-            parts.append(f"{self.running} running")
+            parts.append(f"{self.running} pending")
         parts.append(f"{duration_text(self.now() - self.t0)}")
         if self.done < self.total:
             parts.append(f"ETA {duration_text(self.eta())}")
