@@ -62,6 +62,8 @@ def test_argv_passes_composition_only_when_given(spec, tmp_path):
     (1, {}, "", "run_sim: no free ROS_DOMAIN_ID in 12-12: every one is held\n",
      ("failed", "no free ROS_DOMAIN_ID in 12-12: every one is held")),
     (-11, {}, "", "", ("failed", "run_sim exited with status -11")),
+    (2, {}, "", "usage: run_sim.py [-h]\nrun_sim.py: error: argument --law: invalid choice: 'x'",
+     ("failed", "argument --law: invalid choice: 'x'")),
     (0, {"status": "ok"}, "", "", ("ok", "")),
 ])
 def test_classify_old_and_new_statuses(code, summary, plant_log, output, expected):

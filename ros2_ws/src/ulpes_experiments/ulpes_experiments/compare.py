@@ -127,11 +127,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     print(f"compare: {scenario_name}, {len(laws)} laws, {duration:g} s each, into {out}",
           flush=True)
     t0 = time.monotonic()
-    engine.start(args, "compare")
-    try:
-        results = engine.run_jobs("compare", jobs, repo, reuse=args.reuse, serial=args.serial)
-    finally:
-        engine.shutdown()
+    results = engine.run_study("compare", args, jobs, repo)
     wall = time.monotonic() - t0
     summaries = dict(zip(laws, results))
     ok = {l: s for l, s in summaries.items() if s[TAG]["status"] == "ok" and s.get("bag")}

@@ -303,3 +303,17 @@ def start(args, study: str, stream=None) -> None:
     stream.write(f"{study}: {what}{' (serial)' if args.serial else ''}, connected in "
                  f"{time.monotonic() - t0:.1f} s\n")
     stream.flush()
+
+
+def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
+    """A study's runs with the command line's engine options: connect, run, disconnect (a local
+    instance is shut down). Ctrl-C: cancel, clean up, exit with status 130."""
+    try:
+        start(args, study)
+        return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial)
+    except KeyboardInterrupt:
+        shutdown()
+        sys.stderr.write(f"{study}: interrupted; outstanding runs cancelled, nothing written\n")
+        raise SystemExit(130)
+    finally:
+        shutdown()

@@ -239,12 +239,7 @@ def main(argv=None, repo: Path | None = None) -> int:
             keys.append((name, mode))
     print(f"handover: {total} runs of {X.g(args.duration)} s (UPTAC; {', '.join(scenarios)}) "
           f"into {out}", flush=True)
-    engine.start(args, "handover")
-    try:
-        summaries = engine.run_jobs("handover", jobs, repo, reuse=args.reuse,
-                                    serial=args.serial)
-    finally:
-        engine.shutdown()
+    summaries = engine.run_study("handover", args, jobs, repo)
     all_res, runs, figures = {}, {}, []
     for (name, mode), s in zip(keys, summaries):
         all_res.setdefault(name, {})

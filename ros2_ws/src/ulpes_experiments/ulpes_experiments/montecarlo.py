@@ -178,12 +178,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     print(f"montecarlo: {name}, {len(laws)} laws × {len(seeds)} seeds = {len(jobs)} runs of "
           f"{duration:g} s into {out}", flush=True)
     t0 = time.monotonic()
-    engine.start(args, "montecarlo")
-    try:
-        summaries = engine.run_jobs("montecarlo", jobs, repo, reuse=args.reuse,
-                                    serial=args.serial)
-    finally:
-        engine.shutdown()
+    summaries = engine.run_study("montecarlo", args, jobs, repo)
     wall = time.monotonic() - t0
     pairs = [(law, k) for law in laws for k in seeds]
     rows = [run_row(law, k, s) for (law, k), s in zip(pairs, summaries)]

@@ -114,7 +114,9 @@ def _failure_reason(returncode, output: str) -> str:
     for ln in reversed(lines):  # run_sim names the node that died
         if ln.startswith("run_sim: node '"):
             return ln[len("run_sim: "):].split(". Its last log lines")[0]
-    for ln in reversed(lines):  # a start-up error (SystemExit message) or a traceback's last line
+    for ln in reversed(lines):  # a start-up error (SystemExit message, usage error, traceback)
+        if ": error: " in ln:
+            return ln.split(": error: ", 1)[1]
         if ln.startswith("run_sim: ") and not ln.startswith(("run_sim: scenario", "run_sim: run "
                                                              "folder", "run_sim: ok")):
             return ln[len("run_sim: "):]

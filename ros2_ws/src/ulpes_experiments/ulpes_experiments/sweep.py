@@ -419,15 +419,9 @@ def main(argv=None, repo: Path | None = None) -> int:
     print(f"sweep: {len(points)} runs of {T.g(args.duration)} s (Case 1) into {out}",
           flush=True)
     t0 = time.monotonic()
-    engine.start(args, "sweep")
-    try:
-        summaries = engine.run_jobs("sweep", jobs_for(points, load_scenario("case1", repo /
-                                                                            "scenarios"),
-                                                      out, args.duration, args.seed,
-                                                      args.composition),
-                                    repo, reuse=args.reuse, serial=args.serial)
-    finally:
-        engine.shutdown()
+    jobs = jobs_for(points, load_scenario("case1", repo / "scenarios"), out, args.duration,
+                    args.seed, args.composition)
+    summaries = engine.run_study("sweep", args, jobs, repo)
     results = [point_result(pt, s) for pt, s in zip(points, summaries)]
     wall = time.monotonic() - t0
     write_results(results, args, argv, laws, jr_values, alpha_values, eps_values, offsets, out,
