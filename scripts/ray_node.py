@@ -25,7 +25,7 @@ def main(argv: list[str]) -> int:
     import json
     import os
 
-    from ulpes_experiments.engine import GRAPH_SLOTS, graph_slots
+    from ulpes_experiments.engine import GRAPH_SLOTS, graph_slots, use_token_auth
 
     slots = None
     rest: list[str] = []
@@ -44,6 +44,8 @@ def main(argv: list[str]) -> int:
         print("ray_node: --resources is set here (use --slots N)", file=sys.stderr)
         return 2
     slots = slots or graph_slots()
+    if any(a.startswith("--address") for a in rest):
+        use_token_auth()  # the head enables token authentication; a joining node must use it
     ray = Path(sys.executable).parent / "ray"
     cmd = [str(ray), "start", *rest, "--resources", json.dumps({GRAPH_SLOTS: slots})]
     print(f"ray_node: {' '.join(cmd)}", file=sys.stderr, flush=True)

@@ -59,9 +59,11 @@ def graph_slots(cores: int | None = None, domains=None) -> int:
 def connect(address: str | None = None, slots: int | None = None) -> str:
     """Join the cluster at ``address`` (or $RAY_ADDRESS), else start a local instance. Returns a
     description of what it connected to."""
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address:
+        use_token_auth()  # before Ray is imported: it reads the mode once
     import ray
 
-    address = address or os.environ.get("RAY_ADDRESS") or None
     if ray.is_initialized():
         return describe()
     common = dict(logging_level="WARNING", log_to_driver=False)
@@ -74,11 +76,22 @@ def connect(address: str | None = None, slots: int | None = None) -> str:
                 "run could be placed: start its nodes with scripts/ray_node.py (or ray start "
                 f"--resources '{{\"{GRAPH_SLOTS}\": N}}', N = concurrent graphs per host)")
     else:
-        os.environ.pop("RAY_ADDRESS", None)
-        ray.init(num_cpus=os.cpu_count() or 1,
+        # "local": a new instance even when `ray start` left a cluster address on this machine
+        ray.init(address="local", num_cpus=os.cpu_count() or 1,
                  resources={GRAPH_SLOTS: slots or graph_slots()}, include_dashboard=False,
                  object_store_memory=200 * 2**20, **common)
     return describe()
+
+
+def use_token_auth() -> None:
+    """Ray 2.60 starts clusters with token authentication when a token exists (~/.ray/auth_token,
+    written by the first local instance) but does not use it by itself to join or drive one by
+    address: set RAY_AUTH_MODE=token then (unless the user chose a mode). On a multi-machine
+    cluster every node and the driver need the same token file or $RAY_AUTH_TOKEN."""
+    if "RAY_AUTH_MODE" not in os.environ and (
+            os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")
+            or (Path.home() / ".ray" / "auth_token").is_file()):
+        os.environ["RAY_AUTH_MODE"] = "token"
 
 
 def describe() -> str:
