@@ -15,6 +15,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "scripts"))
 
 # Domains 20-59 belong to tests/ (the record package's tests use 60-69); each test gets its own.
+# 10-14 are the domain-reservation tests' (run_sim reserves from 70-101 by default).
 _domains = itertools.count(20 + (os.getpid() % 4) * 10)
 
 

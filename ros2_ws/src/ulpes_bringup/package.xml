@@ -12,6 +12,7 @@
   <exec_depend>ulpes_control</exec_depend>
   <exec_depend>ulpes_record</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>domain_coordinator</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -155,3 +155,15 @@ def test_fmt_and_markdown_table():
     assert T.point_name(law="uptac", Jr=0.25, alpha=1.0, off=5e-3) == "uptac_Jr0.25_alpha1_off0.005"
     assert T.duration_text(5) == "5 s" and T.duration_text(125) == "2m05s"
     assert T.duration_text(3720) == "1h02m" and T.duration_text(None) == "?"
+
+
+def test_graph_slots_are_capped_by_cores_and_free_domain_ids():
+    from ulpes_bringup.domains import try_reserve
+
+    assert engine.graph_slots(cores=8, domains=range(10, 12)) == 2
+    assert engine.graph_slots(cores=1, domains=range(10, 12)) == 1
+    held = try_reserve(10)
+    try:
+        assert engine.graph_slots(cores=8, domains=range(10, 12)) == 1
+    finally:
+        held.release()

@@ -210,6 +210,7 @@ class Progress:
         if self._tty and self._width:
             self.stream.write("\n")
             self.stream.flush()
+        self._width = 0
 
 
 # ----- a study ---------------------------------------------------------------------------------
@@ -320,7 +321,15 @@ def start(args, study: str, stream=None) -> None:
 
 def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
     """A study's runs with the command line's engine options: connect, run, disconnect (a local
-    instance is shut down). Ctrl-C: cancel, clean up, exit with status 130."""
+    instance is shut down). Ctrl-C, SIGTERM (a batch system, `kill`) and SIGINT also when the
+    shell started the study in the background with SIGINT ignored: cancel, clean up, exit 130."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
     try:
         start(args, study)
         return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial)
