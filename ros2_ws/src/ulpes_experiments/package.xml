@@ -14,6 +14,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Ray core (pinned in env/requirements.lock.txt); rosdep has no system package for it -->
+  <exec_depend>python3-ray-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

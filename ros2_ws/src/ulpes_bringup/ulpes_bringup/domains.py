@@ -28,7 +28,7 @@ except ImportError:  # pragma: no cover
 
 RANGE_ENV = "ULPES_DOMAIN_RANGE"
 DEFAULT_RANGE = (70, 101)
-MAX_SAFE_ID = 101  # 0-101 are safe on every OS (ENVIRONMENT: 233 fails, "port number is too high")
+MAX_SAFE_ID = 101  # 0-101 are safe on every OS (233 fails: "port number is too high")
 
 
 class NoFreeDomain(RuntimeError):

@@ -60,8 +60,12 @@ def connect(address: str | None = None, slots: int | None = None) -> str:
     """Join the cluster at ``address`` (or $RAY_ADDRESS), else start a local instance. Returns a
     description of what it connected to."""
     address = address or os.environ.get("RAY_ADDRESS") or None
+    # Before Ray is imported (it reads the mode once): a cluster's token, if there is one; for a
+    # new local instance token mode explicitly, which is Ray's default minus its warning.
     if address:
-        use_token_auth()  # before Ray is imported: it reads the mode once
+        use_token_auth()
+    else:
+        os.environ.setdefault("RAY_AUTH_MODE", "token")
     import ray
 
     if ray.is_initialized():

@@ -5,7 +5,7 @@ arrays; the ``*_bag`` functions read a bag with ulpes_record's ROS-free reader).
   funnel use and the steps at the torque limit);
 - transient windows around cycle changes (hand-over): :func:`cycle_changes`,
   :func:`window_metrics`, :func:`transients`, :func:`aligned`, :func:`analyse_bag`;
-- the TDE stability margin max eig(M_e⁻¹)/2α (ERRATA): :func:`tde_margin`.
+- the TDE stability margin max eig(M_e⁻¹)/2α (docs/errata.md#n1): :func:`tde_margin`.
 """
 from __future__ import annotations
 
@@ -218,7 +218,7 @@ def analyse_bag(bag_path, before: float, after: float) -> dict:
 # ----- TDE margin ---------------------------------------------------------------------------------
 def tde_margin(jr: float, alpha: float, samples: int = 180) -> float:
     """max eig(M_e⁻¹) / 2α over the poses of the Case-1 circle (centre (0.35, 0), radius 0.15):
-    TDE (3.7)–(3.8) is stable only if this is < 1 (ERRATA). Default exo link parameters, J_r on
+    TDE (3.7)–(3.8) is stable only if this is < 1 (docs/errata.md#n1). Default exo link parameters, J_r on
     both joints."""
     from ulpes_common.kinematics import ik_angles
     from ulpes_sim import arm_model

@@ -10,7 +10,7 @@ plots), each a Ray task (engine options: --ray-address, --serial, --slots, --com
 
 (a) exoskeleton reflected inertia J_r (plant ``exo.armature``, both joints) × TDE input gain α
     (inner-loop TDE α, names.PARAMETERS['tde_alpha']), for every law of ``--laws``. TDE is stable only if the eigenvalues of
-    M_e⁻¹ lie in (0, 2α) (ERRATA); the predicted margin max eig(M_e⁻¹)/2α over the Case-1
+    M_e⁻¹ lie in (0, 2α) (docs/errata.md#n1); the predicted margin max eig(M_e⁻¹)/2α over the Case-1
     circle is listed beside each point;
 (b) UPTAC's ε (``uptac.epsilon``) at J_r = 1, α = 1;
 (c) an initial tracking error inside or outside the funnel: plant ``initial.exo_offset`` (both
@@ -261,7 +261,7 @@ def plot_sweep(results: list[dict], laws, jr_values, alpha_values, path: Path,
         handles = [Patch(color=CATEGORY_COLOURS[c], label=CATEGORY_LABELS[c])
                    for c in CATEGORIES]
         handles.append(Patch(facecolor="white", edgecolor="0.25", hatch="///",
-                             label="max eig(M_e⁻¹) ≥ 2α: TDE unstable (ERRATA)"))
+                             label="max eig(M_e⁻¹) ≥ 2α: TDE unstable"))
         axes[row, len(grid_laws) - 1].legend(handles=handles, loc="upper left",
                                              bbox_to_anchor=(1.02, 1.0), fontsize=8)
         for k in range(len(grid_laws), ncol):
@@ -454,7 +454,7 @@ def write_results(results, args, argv, laws, jr_values, alpha_values, eps_values
           "*inside* = no funnel violation (barrier clip) and no exit of e from (−μ_el, μ_eu) "
           "after T_d = 0.5 s; *max |e|/μ* = the largest |e| over the funnel bound of its side "
           "after T_d (< 1 inside); *λ/2α* = max eig(M_e⁻¹)/2α over the Case-1 circle: TDE is "
-          "stable only if < 1 (ERRATA). Pairs are [shoulder, elbow].", ""]
+          "stable only if < 1 (docs/errata.md#n1). Pairs are [shoulder, elbow].", ""]
     for law in laws:
         if any(r["law"] == law and "a" in r["parts"] for r in results):
             md += [f"## (a) {LAW_LABELS.get(law, law)}: J_r × α", "",
