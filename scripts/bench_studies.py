@@ -98,8 +98,9 @@ def main(argv=None) -> int:
             equal[study] = all(_comparable(study, results[(study, m)]) == first
                                for m in modes[1:])
     md = ["# Studies: wall time, serial against Ray", "",
-          f"`python3 scripts/bench_studies.py {shlex.join(argv if argv is not None else sys.argv[1:])}`"
-          f" on {os.cpu_count()} cores.", "",
+          f"`python3 scripts/bench_studies.py "
+          f"{shlex.join(argv if argv is not None else sys.argv[1:])}` on {os.cpu_count()} cores.",
+          "",
           "| study | mode | runs | wall [s] | per run [s] | load avg before → after (1 min) | "
           "exit |", "|---|---|---|---|---|---|---|"]
     for r in rows:

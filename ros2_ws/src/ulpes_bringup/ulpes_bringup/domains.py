@@ -133,4 +133,5 @@ def domain_for_run(explicit: int | None, range_text: str | None, wait: float,
                 "host; using it as asked")
             return DomainReservation(explicit, None)
         return r
-    return reserve_domain(parse_range(range_text), wait=wait, on_wait=lambda m: say(f"run_sim: {m}"))
+    return reserve_domain(parse_range(range_text), wait=wait,
+                          on_wait=lambda m: say(f"run_sim: {m}"))

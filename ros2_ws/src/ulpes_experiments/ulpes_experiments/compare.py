@@ -6,8 +6,9 @@
 Each law runs on the full ROS 2 graph (scripts/run_sim.py, each recorded), each a Ray task.
 The results folder gets ``results.md`` (our mean absolute errors beside the paper's Table 3 and
 the UPTAC/other ratios), ``results.json``, overlay figures in ``figures/`` and one run folder
-per law in ``runs/<law>/``. ``--reuse`` keeps runs that already finished there with the same parameters (scenario
-content, law, duration, seed, composition). A failed run is a row with its status and reason.
+per law in ``runs/<law>/``. ``--reuse`` keeps runs that already finished there with the same
+parameters (scenario content, law, duration, seed, composition). A failed run is a row with its
+status and reason.
 """
 from __future__ import annotations
 

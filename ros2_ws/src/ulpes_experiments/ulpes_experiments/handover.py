@@ -3,9 +3,9 @@
     python3 scripts/handover.py [--scenarios case1,case3] [--duration 40] [--out results/handover]
                                 [--reuse] [--before 0.1] [--after 1.0] [--seed N]
 
-For each scenario, UPTAC runs twice on the ROS graph (scripts/run_sim.py, each run a Ray task): as in the paper (each
-cycle restarts the path at phase 0 with the new k_d, outer ``handover.enabled: false``, names.PARAMETERS['handover']) and with
-the smooth hand-over (``handover.enabled: true``, default ``handover.time``: the phase runs on and
+For each scenario, UPTAC runs twice on the ROS graph (scripts/run_sim.py, each run a Ray task):
+as in the paper (each cycle restarts the path at phase 0 with the new k_d, outer
+``handover.enabled: false``; names.PARAMETERS['handover']) and with the smooth hand-over (``handover.enabled: true``, default ``handover.time``: the phase runs on and
 its rate 1/k_d is blended to the new one). From each bag, the cycle changes are where
 AssistReference.cycle increments (cross-checked with the CycleReport stamps on
 /ulpes/outer/cycle). In the window [t_c − before, t_c + after] around each change t_c it

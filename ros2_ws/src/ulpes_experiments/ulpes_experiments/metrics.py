@@ -218,8 +218,8 @@ def analyse_bag(bag_path, before: float, after: float) -> dict:
 # ----- TDE margin ---------------------------------------------------------------------------------
 def tde_margin(jr: float, alpha: float, samples: int = 180) -> float:
     """max eig(M_e⁻¹) / 2α over the poses of the Case-1 circle (centre (0.35, 0), radius 0.15):
-    TDE (3.7)–(3.8) is stable only if this is < 1 (docs/errata.md#n1). Default exo link parameters, J_r on
-    both joints."""
+    TDE (3.7)–(3.8) is stable only if this is < 1 (docs/errata.md#n1). Default exo link
+    parameters, J_r on both joints."""
     from ulpes_common.kinematics import ik_angles
     from ulpes_sim import arm_model
 
