@@ -10,8 +10,8 @@ plots), each a Ray task (engine options: --ray-address, --serial, --slots, --com
 
 (a) exoskeleton reflected inertia J_r (plant ``exo.armature``, both joints) × TDE input gain α
     (inner-loop TDE α, names.PARAMETERS['tde_alpha']), for every law of ``--laws``. TDE is
-    stable only if the eigenvalues of M_e⁻¹ lie in (0, 2α) (docs/errata.md#n1); the predicted margin max eig(M_e⁻¹)/2α over the Case-1
-    circle is listed beside each point;
+    stable only if the eigenvalues of M_e⁻¹ lie in (0, 2α) (docs/errata.md#n1); the predicted
+    margin max eig(M_e⁻¹)/2α over the Case-1 circle is listed beside each point;
 (b) UPTAC's ε (``uptac.epsilon``) at J_r = 1, α = 1;
 (c) an initial tracking error inside or outside the funnel: plant ``initial.exo_offset`` (both
     joints, θ_e(0) = θ_p(0) + offset) at J_r = 1, α = 1, for every law of ``--laws``. The Case-1
