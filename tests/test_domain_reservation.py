@@ -4,7 +4,6 @@ fails clearly before it starts a node; with waiting the runs queue, and each rec
 it records alone (no cross-talk)."""
 import json
 import os
-import subprocess
 import sys
 import time
 

@@ -30,6 +30,7 @@ MODULE_KEYS = {
     "mcap_ros2": "mcap-ros2-support",
     "zstandard": "mcap-ros2-support",
     "lz4": "mcap-ros2-support",
+    "ray": "python3-ray-pip",  # Ray core, the studies' engine (ulpes_experiments)
 }
 
 

@@ -4,10 +4,10 @@ runs spread over both nodes and their results equal a local (serial) run's. Only
 this test started are stopped (never `ray stop`, which would stop every Ray process of the user)."""
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
-import shutil
 import sys
 import tempfile
 import time
@@ -81,7 +81,7 @@ def test_two_node_cluster_runs_spread_and_equal_a_local_run(tmp_path, processes)
     nodes = {r["ray_node"] for r in on_cluster["runs"]}
     assert len(nodes) == 2, on_cluster["runs"]  # one slot per node: the runs spread over both
     local = _montecarlo(env, tmp_path / "local", "--serial")
-    for a, b in zip(on_cluster["runs"], local["runs"]):
+    for a, b in zip(on_cluster["runs"], local["runs"], strict=True):
         assert (a["seed"], a["status"]) == (b["seed"], b["status"]) == (a["seed"], "ok")
         for key in COMPARED:
             assert a["summary"]["metrics"][key] == b["summary"]["metrics"][key], key

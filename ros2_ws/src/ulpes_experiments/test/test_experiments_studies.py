@@ -4,11 +4,10 @@ import io
 
 import pytest
 
+from test_experiments_metrics import _synthetic_run
 from ulpes_experiments import engine, handover, montecarlo, names, stats, sweep
 from ulpes_experiments import tables as T
 from ulpes_experiments.runner import TAG
-
-from test_experiments_metrics import _synthetic_run
 
 
 def test_default_grid_is_45_unique_runs_with_shared_baseline():

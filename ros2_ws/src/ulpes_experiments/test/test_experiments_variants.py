@@ -1,10 +1,8 @@
 """Scenario variants, content hashes and the parameter-name table (pure)."""
 import pytest
 
-from ulpes_experiments import names
-from ulpes_experiments import sweep
-from ulpes_experiments.variants import (content_hash, load_scenario, scenario_variant,
-                                        write_scenario)
+from ulpes_experiments import names, sweep
+from ulpes_experiments.variants import content_hash, load_scenario, scenario_variant, write_scenario
 
 
 def test_scenario_variant_overrides_sections_and_leaves_the_base_alone(scenarios_dir):
@@ -29,6 +27,7 @@ def test_scenario_variant_overrides_sections_and_leaves_the_base_alone(scenarios
 
 def test_written_variant_is_a_valid_plant_parameter_set(tmp_path, scenarios_dir):
     import yaml
+
     from ulpes_sim.plant_model import PlantConfig
 
     doc = scenario_variant(load_scenario("case1", scenarios_dir),

@@ -59,20 +59,20 @@ def _e(v) -> str:
 def table(scenario: str, summaries: dict[str, dict]) -> str:
     laws = list(summaries)
     paper = PAPER_TABLE3 if scenario == "case1" else {}
-    head = ["quantity", "unit"] + [f"{LAW_LABELS.get(l, l)} (ours)" for l in laws]
+    head = ["quantity", "unit"] + [f"{LAW_LABELS.get(law, law)} (ours)" for law in laws]
     if paper:
-        head += [f"{LAW_LABELS.get(l, l)} (paper)" for l in laws if l in paper]
-    ratio_laws = [l for l in laws if l != "uptac"] if "uptac" in laws else []
+        head += [f"{LAW_LABELS.get(law, law)} (paper)" for law in laws if law in paper]
+    ratio_laws = [law for law in laws if law != "uptac"] if "uptac" in laws else []
     for other in ratio_laws:
         head += [f"UPTAC/{LAW_LABELS.get(other, other)} ours"]
         if other in paper:
             head += [f"UPTAC/{LAW_LABELS.get(other, other)} paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for key, label, unit, metric in ROWS:
-        ours = {l: _value(summaries[l], metric) for l in laws}
-        row = [label, unit] + [_e(ours[l]) for l in laws]
+        ours = {law: _value(summaries[law], metric) for law in laws}
+        row = [label, unit] + [_e(ours[law]) for law in laws]
         if paper:
-            row += [_e(paper[l][key]) for l in laws if l in paper]
+            row += [_e(paper[law][key]) for law in laws if law in paper]
         for other in ratio_laws:
             u, o = ours.get("uptac"), ours.get(other)
             row.append("—" if not u or not o else f"{100 * u / o:.1f} %")
@@ -116,7 +116,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     ap.add_argument("--seed", type=int, default=None)
     engine.add_arguments(ap)
     args = ap.parse_args(argv)
-    laws = [l.strip() for l in args.laws.split(",") if l.strip()]
+    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
     scenario_name = Path(args.scenario).stem
     out = (args.out or repo / "results" / scenario_name).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -130,13 +130,13 @@ def main(argv=None, repo: Path | None = None) -> int:
     t0 = time.monotonic()
     results = engine.run_study("compare", args, jobs, repo)
     wall = time.monotonic() - t0
-    summaries = dict(zip(laws, results))
-    ok = {l: s for l, s in summaries.items() if s[TAG]["status"] == "ok" and s.get("bag")}
+    summaries = dict(zip(laws, results, strict=True))
+    ok = {law: s for law, s in summaries.items() if s[TAG]["status"] == "ok" and s.get("bag")}
     from ulpes_record.plots import overlay_plots
-    figures = (overlay_plots({LAW_LABELS.get(l, l): Path(s["bag"]) for l, s in ok.items()},
+    figures = (overlay_plots({LAW_LABELS.get(law, law): Path(s["bag"]) for law, s in ok.items()},
                              out / "figures") if ok else [])
     cmd = "python3 scripts/compare.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    md = [f"# {scenario_name}: {', '.join(LAW_LABELS.get(l, l) for l in laws)}", "",
+    md = [f"# {scenario_name}: {', '.join(LAW_LABELS.get(law, law) for law in laws)}", "",
           f"Produced by `{cmd.strip()}` in {wall:.0f} s wall.", "",
           "Mean absolute error over the whole run (the paper's Table 3 measure)"
           + (", with the paper's values." if scenario_name == "case1" else "."), "",
@@ -146,10 +146,10 @@ def main(argv=None, repo: Path | None = None) -> int:
     (out / "results.json").write_text(json.dumps(
         {"scenario": scenario_name, "laws": laws, "duration": duration, "seed": args.seed,
          "wall_time": round(wall, 1),
-         "runs": {l: {"status": s[TAG]["status"], "reason": s[TAG].get("reason") or "",
+         "runs": {law: {"status": s[TAG]["status"], "reason": s[TAG].get("reason") or "",
                       "run_folder": s.get("run_folder"), "metrics": s.get("metrics"),
                       "real_time_factor": s.get("real_time_factor")}
-                  for l, s in summaries.items()}}, indent=2))
+                  for law, s in summaries.items()}}, indent=2))
     print("\n".join(md[4:7]))
     print(f"compare: wrote {out / 'results.md'} and {len(figures)} figures in {wall:.0f} s")
     return 0 if len(ok) == len(laws) else 1

@@ -23,8 +23,8 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from ulpes_experiments.runner import TAG, RunSpec, read_summary, reusable, run_graph
 from ulpes_experiments.tables import duration_text
@@ -340,6 +340,6 @@ def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
     except KeyboardInterrupt:
         shutdown()
         sys.stderr.write(f"{study}: interrupted; outstanding runs cancelled, nothing written\n")
-        raise SystemExit(130)
+        raise SystemExit(130) from None
     finally:
         shutdown()

@@ -5,9 +5,10 @@
 
 For each scenario, UPTAC runs twice on the ROS graph (scripts/run_sim.py, each run a Ray task):
 as in the paper (each cycle restarts the path at phase 0 with the new k_d, outer
-``handover.enabled: false``; names.PARAMETERS['handover']) and with the smooth hand-over (``handover.enabled: true``, default ``handover.time``: the phase runs on and
-its rate 1/k_d is blended to the new one). From each bag, the cycle changes are where
-AssistReference.cycle increments (cross-checked with the CycleReport stamps on
+``handover.enabled: false``; names.PARAMETERS['handover']) and with the smooth hand-over
+(``handover.enabled: true``, default ``handover.time``: the phase runs on and its rate 1/k_d
+is blended to the new one). From each bag, the cycle changes are where AssistReference.cycle
+increments (cross-checked with the CycleReport stamps on
 /ulpes/outer/cycle). In the window [t_c − before, t_c + after] around each change t_c it
 measures, per joint: peak |e| (InnerLoopState.tracking_error), peak |τ_m|
 (Interaction.motor_torque), peak |Δτ_m| per 1 ms step (jerkiness), funnel violations and exits,
@@ -37,8 +38,18 @@ import numpy as np
 
 from ulpes_experiments import engine, names
 from ulpes_experiments import tables as X
-from ulpes_experiments.metrics import (INNER, INTER, REF, WINDOW_METRICS, aligned, analyse_bag,
-                                       cycle_changes, mean_over, transients, window_metrics)
+from ulpes_experiments.metrics import (
+    INNER,
+    INTER,
+    REF,
+    WINDOW_METRICS,
+    aligned,
+    analyse_bag,
+    cycle_changes,
+    mean_over,
+    transients,
+    window_metrics,
+)
 from ulpes_experiments.runner import TAG, RunSpec
 from ulpes_experiments.variants import load_scenario
 
@@ -114,6 +125,7 @@ def plot_change(scenario: str, bags: dict, res: dict, out: Path, before: float,
                 after: float) -> Path | None:
     """Error, τ_m and τ_da − τ_a around the change with the largest phase-rate jump."""
     from matplotlib.figure import Figure
+
     from ulpes_record.bag_reader import Bag
 
     ref_changes = res.get("without", res.get("with"))["changes"]
@@ -135,7 +147,7 @@ def plot_change(scenario: str, bags: dict, res: dict, out: Path, before: float,
         m = (d["t"] >= c["t_change"] - pad_b) & (d["t"] <= c["t_change"] + pad_a)
         x = d["t"][m] - c["t_change"]
         lab = f"{MODE_LABELS[mode]} (t_c = {c['t_change']:.2f} s)"
-        for j, name in enumerate(("shoulder", "elbow")):
+        for j in (0, 1):
             ax[0, j].plot(x, d["e"][m, j], label=lab, **styles[mode])
             funnel[j] = (float(np.min(d["lower"][m, j])), float(np.min(d["upper"][m, j])))
             peak_e[j] = max(peak_e[j], float(np.max(np.abs(d["e"][m, j]))))
@@ -241,7 +253,7 @@ def main(argv=None, repo: Path | None = None) -> int:
           f"into {out}", flush=True)
     summaries = engine.run_study("handover", args, jobs, repo)
     all_res, runs, figures = {}, {}, []
-    for (name, mode), s in zip(keys, summaries):
+    for (name, mode), s in zip(keys, summaries, strict=True):
         all_res.setdefault(name, {})
         runs.setdefault(name, {})
         exp = s[TAG]

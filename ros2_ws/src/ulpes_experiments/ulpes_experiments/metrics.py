@@ -161,7 +161,7 @@ def transients(data: dict, before: float, after: float, t_d: float = 0.5) -> dic
     if len(bounds) == 1:
         bounds.append(float(t[-1]))
     mids = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         m = 0.5 * (a + b)
         if (m - before >= a + after and m + after <= min(b - before, float(t[-1]))
                 and m - before >= t_d):

@@ -125,7 +125,7 @@ def plot_boxes(rows: list[dict], laws: list[str], path: Path, title: str) -> Pat
     fig = Figure(figsize=(5.0 * ncol, 3.8 * nrow), layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
     rng = np.random.default_rng(0)  # jitter only
-    for ax, (key, label, unit) in zip(axes, METRICS):
+    for ax, (key, label, unit) in zip(axes, METRICS, strict=False):  # more axes than metrics
         data = [[r[key] for r in rows if r["law"] == law and r["status"] == "ok"
                  and r[key] is not None] for law in laws]
         pos = [i + 1 for i, d in enumerate(data) if d]
@@ -135,7 +135,7 @@ def plot_boxes(rows: list[dict], laws: list[str], path: Path, title: str) -> Pat
             if d:
                 ax.plot(i + 1 + rng.uniform(-0.12, 0.12, len(d)), d, "o", ms=3, alpha=0.6,
                         color=f"C{i}")
-        ax.set_xticks(range(1, len(laws) + 1), [T.law_label(l) for l in laws])
+        ax.set_xticks(range(1, len(laws) + 1), [T.law_label(law) for law in laws])
         ax.set(title=label, ylabel=f"[{unit}]")
         vals = [v for d in data for v in d]
         if unit != "steps" and vals and min(vals) > 0 and max(vals) / min(vals) > 30:
@@ -163,7 +163,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
 def main(argv=None, repo: Path | None = None) -> int:
     repo = Path(repo or Path.cwd())
     args = parser(repo).parse_args(argv)
-    laws = [l.strip() for l in args.laws.split(",") if l.strip()]
+    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
     seeds = seeds_of(args.seeds, args.first_seed)
     name = Path(args.scenario).stem
     base = load_scenario(args.scenario, repo / "scenarios")
@@ -181,7 +181,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     summaries = engine.run_study("montecarlo", args, jobs, repo)
     wall = time.monotonic() - t0
     pairs = [(law, k) for law in laws for k in seeds]
-    rows = [run_row(law, k, s) for (law, k), s in zip(pairs, summaries)]
+    rows = [run_row(law, k, s) for (law, k), s in zip(pairs, summaries, strict=True)]
     st = statistics(rows)
     figure = plot_boxes(rows, laws, out / "boxplots.png",
                         f"{name}: {len(seeds)} seeds per law, {duration:g} s per run")
@@ -189,7 +189,7 @@ def main(argv=None, repo: Path | None = None) -> int:
            + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     nodes = len({r["ray_node"] for r in rows if r.get("ray_node")})
     bad = [r for r in rows if r["status"] != "ok"]
-    md = [f"# Monte-Carlo: {name}, {', '.join(T.law_label(l) for l in laws)}", "",
+    md = [f"# Monte-Carlo: {name}, {', '.join(T.law_label(law) for law in laws)}", "",
           f"Produced by `{cmd}`: {len(rows)} runs ({len(seeds)} seeds {seeds[0]}–{seeds[-1]} "
           f"per law, {duration:g} s each) in {T.duration_text(wall)} wall "
           f"({'one run at a time' if args.serial else 'Ray tasks'} on {nodes} Ray "
@@ -210,7 +210,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     (out / "results.json").write_text(json.dumps(
         {"command": cmd, "scenario": name, "laws": laws, "seeds": seeds, "duration": duration,
          "wall_time": round(wall, 1), "serial": bool(args.serial),
-         "runs": [dict(r, summary=s) for r, s in zip(rows, summaries)],
+         "runs": [dict(r, summary=s) for r, s in zip(rows, summaries, strict=True)],
          "statistics": st}, indent=2, default=str))
     print("\n".join(md[4:7]))
     print(f"montecarlo: wrote {out / 'results.md'}, results.json and {figure.name} in "

@@ -6,7 +6,8 @@ a node parameter itself.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 PARAMETERS: dict[str, tuple[str, str]] = {
     "exo_armature": ("plant", "exo.armature"),            # J_r [kg·m²], per joint

@@ -22,11 +22,17 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-from ulpes_experiments.variants import (canonical_json, content_hash, plain, scenario_variant,
-                                        write_scenario)
+from ulpes_experiments.variants import (
+    canonical_json,
+    content_hash,
+    plain,
+    scenario_variant,
+    write_scenario,
+)
 
 #: the summary key our record of a run goes under
 TAG = "experiment"

@@ -215,7 +215,7 @@ def plot_sweep(results: list[dict], laws, jr_values, alpha_values, path: Path,
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch, Rectangle
 
-    grid_laws = [l for l in laws if any(r["law"] == l and "a" in r["parts"] for r in results)]
+    grid_laws = [law for law in laws if any(r["law"] == law and "a" in r["parts"] for r in results)]
     has_b = any("b" in r["parts"] for r in results)
     has_c = any("c" in r["parts"] for r in results)
     ncol = max(len(grid_laws), int(has_b) + int(has_c), 1)
@@ -341,6 +341,7 @@ def plot_initial_error(results: list[dict], laws, path: Path) -> Path | None:
     """|e|(t) of part (c), both joints, with the upper funnel μ_eu(t), log scale."""
     import numpy as np
     from matplotlib.figure import Figure
+
     from ulpes_record.bag_reader import Bag
 
     rc = [r for r in results if "c" in r["parts"] and r.get("run_folder")]
@@ -410,7 +411,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
 def main(argv=None, repo: Path | None = None) -> int:
     repo = Path(repo or Path.cwd())
     args = parser(repo).parse_args(argv)
-    laws = [l.strip() for l in args.laws.split(",") if l.strip()]
+    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
     jr_values, alpha_values = parse_list(args.jr), parse_list(args.alpha)
     eps_values, offsets = parse_list(args.eps), parse_list(args.offsets)
     out = args.out.resolve()
@@ -422,7 +423,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     jobs = jobs_for(points, load_scenario("case1", repo / "scenarios"), out, args.duration,
                     args.seed, args.composition)
     summaries = engine.run_study("sweep", args, jobs, repo)
-    results = [point_result(pt, s) for pt, s in zip(points, summaries)]
+    results = [point_result(pt, s) for pt, s in zip(points, summaries, strict=True)]
     wall = time.monotonic() - t0
     write_results(results, args, argv, laws, jr_values, alpha_values, eps_values, offsets, out,
                   wall)

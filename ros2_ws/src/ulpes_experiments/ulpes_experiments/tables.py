@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 LAW_LABELS = {"uptac": "UPTAC", "tde_smc": "TDE-SMC", "blf_smc": "BLF-SMC", "ipd": "iPD"}
 
