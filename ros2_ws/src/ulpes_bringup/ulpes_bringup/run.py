@@ -121,7 +121,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         reservation = domains.domain_for_run(args.domain, args.domain_range, args.domain_wait,
                                              say=lambda m: print(m, file=sys.stderr, flush=True))
     except (domains.NoFreeDomain, ValueError) as exc:
-        raise SystemExit(f"run_sim: {exc}")
+        raise SystemExit(f"run_sim: {exc}") from None
     domain = reservation.domain
     env["ROS_DOMAIN_ID"] = str(domain)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
