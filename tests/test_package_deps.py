@@ -31,6 +31,7 @@ MODULE_KEYS = {
     "zstandard": "mcap-ros2-support",
     "lz4": "mcap-ros2-support",
     "ray": "python3-ray-pip",  # Ray core, the studies' engine (ulpes_experiments)
+    "foxglove": "python3-foxglove-sdk-pip",
 }
 
 

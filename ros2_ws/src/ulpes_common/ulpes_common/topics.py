@@ -14,6 +14,12 @@ CYCLE_REPORT = "/ulpes/outer/cycle"
 INNER_STATE = "/ulpes/inner/state"
 DIAGNOSTICS = "/diagnostics"
 ROSOUT = "/rosout"
+# Visualisation (the ROS names every viewer knows, and ours for the markers).
+ROBOT_DESCRIPTION = "/robot_description"
+TF = "/tf"
+TF_STATIC = "/tf_static"
+VISUALIZATION_MARKERS = "/ulpes/visualization/markers"
+PATH_MARKERS = "/ulpes/visualization/path"
 
 EXO_JOINT_NAMES = ("exo_shoulder", "exo_elbow")
 PATIENT_JOINT_NAMES = ("patient_shoulder", "patient_elbow")
@@ -32,6 +38,17 @@ GRAPH_TOPICS = {
     ROSOUT: "rcl_interfaces/msg/Log",
 }
 
+#: Display-only topics (plant: description, frames, markers; outer loop: the path). The recorder
+#: subscribes to them from the start but does not wait for them (they are off with
+#: ``visualization.rate`` = 0).
+VISUALIZATION_TOPICS = {
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+    VISUALIZATION_MARKERS: "visualization_msgs/msg/MarkerArray",
+    PATH_MARKERS: "visualization_msgs/msg/MarkerArray",
+}
+
 #: Depth of the graph's publishers' history. Reliable + transient-local with this depth means a
 #: subscriber that matches a little late (discovery is asynchronous) still receives every
 #: lock-step message, so no step is lost at start-up; ~1 s of sim time at 1 kHz.
@@ -39,12 +56,37 @@ GRAPH_HISTORY_DEPTH = 1000
 
 
 def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
-    """QoS of every per-step topic: reliable, transient-local, keep-last ``depth``."""
+    """QoS of every per-step *publisher*: reliable, transient-local, keep-last ``depth``.
+
+    Transient-local costs nothing on the per-step path and lets a transient-local reader that
+    joins late (the recorder, a tool) still get the last ``depth`` messages; it is compatible
+    with readers of any durability."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def subscription_qos(depth: int = GRAPH_HISTORY_DEPTH):
+    """QoS of every per-step *subscription*: reliable, **volatile**, keep-last ``depth``.
+
+    A volatile reader matches volatile and transient-local writers alike, so a client written
+    like the rclpy tutorials (``create_publisher(T, topic, 10)``: reliable, volatile) is heard;
+    a transient-local reader would not match it. Volatile readers get only what is published
+    after the match, so the graph's nodes publish a topic's first message only once their
+    writer matched every reader of it (see ``unmatched_readers``)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def unmatched_readers(node, writers) -> list[str]:
+    """Topics of ``writers`` ({topic: Publisher}) with a reader in the graph that the writer
+    has not matched yet (a message published now would not reach it)."""
+    return [t for t, w in writers.items() if w.get_subscription_count() < node.count_subscribers(t)]
 
 
 def stamp_to_ns(stamp) -> int:

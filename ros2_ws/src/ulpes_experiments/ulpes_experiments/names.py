@@ -1,7 +1,7 @@
 """The scenario parameters the studies set, by role: {role: (node section, parameter name)}.
 
 The one place that knows parameter names (the inputs branch renames some, e.g. the inner loop's
-``alpha`` into a group): a study asks for :func:`override` ``("tde_alpha", 2.0)`` and never spells
+``alpha`` into ``tde.alpha``): a study asks for :func:`override` ``("tde_alpha", 2.0)`` and never spells
 a node parameter itself.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Any
 PARAMETERS: dict[str, tuple[str, str]] = {
     "exo_armature": ("plant", "exo.armature"),            # J_r [kg·m²], per joint
     "exo_offset": ("plant", "initial.exo_offset"),        # θ_e(0) − θ_p(0) [rad], per joint
-    "tde_alpha": ("inner_loop", "alpha"),                 # TDE input gain α
+    "tde_alpha": ("inner_loop", "tde.alpha"),             # TDE input gain α
     "uptac_epsilon": ("inner_loop", "uptac.epsilon"),     # UPTAC ε
     "settling_time": ("inner_loop", "funnel.predefined_time"),  # T_d [s]
     "handover": ("outer_loop", "handover.enabled"),       # smooth cycle hand-over
@@ -24,7 +24,7 @@ PARAMETERS: dict[str, tuple[str, str]] = {
 
 def override(**roles: Any) -> dict[str, dict[str, Any]]:
     """{node: {parameter: value}} for the given roles: ``override(tde_alpha=2.0)`` →
-    ``{"inner_loop": {"alpha": 2.0}}``."""
+    ``{"inner_loop": {"tde.alpha": 2.0}}``."""
     out: dict[str, dict[str, Any]] = {}
     for role, value in roles.items():
         try:
