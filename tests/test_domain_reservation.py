@@ -25,11 +25,15 @@ def _start(processes, out, wait, seed=1):
                             "--domain-wait", str(wait)], env)
 
 
-def _wait_for_domain(proc, timeout=60.0) -> str:
-    """run_sim's first line names its domain once it holds the reservation."""
-    line = proc.stdout.readline()
-    assert "ROS_DOMAIN_ID" in line, line
-    return line.rsplit("ROS_DOMAIN_ID", 1)[1].strip()
+def _wait_for_domain(proc) -> str:
+    """run_sim's first line about the run names its domain once it holds the reservation."""
+    seen = []
+    for line in proc.stdout:
+        seen.append(line)
+        if "ROS_DOMAIN_ID" in line:
+            return line.rsplit("ROS_DOMAIN_ID", 1)[1].strip()
+        assert len(seen) < 20, "".join(seen)
+    raise AssertionError("run_sim ended before naming its domain:\n" + "".join(seen))
 
 
 def test_runs_beyond_the_range_fail_clearly_or_queue_without_cross_talk(tmp_path, processes):

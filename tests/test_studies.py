@@ -55,16 +55,17 @@ def test_montecarlo_on_local_ray_writes_results_and_reuses_by_key(tmp_path):
 
 def test_a_failed_run_is_a_row_of_the_study(tmp_path):
     out = tmp_path / "cmp"
-    # 'nolaw' is refused by run_sim before a node starts: a failed run with its reason
+    # 'nolaw' is refused by run_sim before a node starts: a failed run with its reason (run_sim
+    # names the parameter and the allowed values)
     code, log = _study("compare.py", "--scenario", "case1", "--laws", "uptac,nolaw",
                        "--duration", 1, "--out", out)
     assert code == 1, log
     res = json.loads((out / "results.json").read_text())
     assert res["runs"]["uptac"]["status"] == "ok"
     assert res["runs"]["nolaw"]["status"] == "failed"
-    assert "invalid choice: 'nolaw'" in res["runs"]["nolaw"]["reason"]
+    assert "'nolaw' is invalid" in res["runs"]["nolaw"]["reason"]
     md = (out / "results.md").read_text()
-    assert "failed: " in md and "invalid choice" in md
+    assert "failed: " in md and "'nolaw' is invalid" in md
 
 
 def _descendants(pid: int) -> set[int]:

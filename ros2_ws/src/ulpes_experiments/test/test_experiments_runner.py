@@ -64,6 +64,10 @@ def test_argv_passes_composition_only_when_given(spec, tmp_path):
     (-11, {}, "", "", ("failed", "run_sim exited with status -11")),
     (2, {}, "", "usage: run_sim.py [-h]\nrun_sim.py: error: argument --law: invalid choice: 'x'",
      ("failed", "argument --law: invalid choice: 'x'")),
+    (2, {}, "", "pybullet build time: x\nrun_sim: 1 error in the parameters; nothing was "
+     "started:\n  --law x: inner_loop: parameter 'law' = 'x' is invalid: allowed one of: ipd\n",
+     ("failed", "1 error in the parameters; nothing was started; --law x: inner_loop: parameter "
+      "'law' = 'x' is invalid: allowed one of: ipd")),
     (0, {"status": "ok"}, "", "", ("ok", "")),
 ])
 def test_classify_old_and_new_statuses(code, summary, plant_log, output, expected):

@@ -115,11 +115,17 @@ def _after(line: str, sep: str) -> str:
 
 
 def _failure_reason(returncode, output: str) -> str:
-    """The line of run_sim's output that says what went wrong, else the exit status."""
-    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    """The line of run_sim's output that says what went wrong, else the exit status. A line that
+    ends with ':' (a list of parameter errors follows) gets the indented lines after it."""
+    raw = [ln.rstrip() for ln in output.splitlines() if ln.strip()]
+    lines = [ln.strip() for ln in raw]
     for ln in reversed(lines):  # run_sim names the node that died
         if ln.startswith("run_sim: node '"):
             return ln[len("run_sim: "):].split(". Its last log lines")[0]
+    for i, ln in enumerate(lines):  # a list of errors: run_sim refused the parameters
+        if ln.startswith("run_sim: ") and ln.endswith(":") and "error" in ln:
+            details = [d.strip() for d in raw[i + 1:] if d.startswith((" ", "\t"))]
+            return "; ".join([ln[len("run_sim: "):].rstrip(":")] + details)[:500]
     for ln in reversed(lines):  # a start-up error (SystemExit message, usage error, traceback)
         if ": error: " in ln:
             return ln.split(": error: ", 1)[1]
