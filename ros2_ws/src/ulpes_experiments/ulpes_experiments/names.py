@@ -1,8 +1,8 @@
 """The scenario parameters the studies set, by role: {role: (node section, parameter name)}.
 
-The one place that knows parameter names (the inputs branch renames some, e.g. the inner loop's
-``alpha`` into ``tde.alpha``): a study asks for :func:`override` ``("tde_alpha", 2.0)`` and never spells
-a node parameter itself.
+The one place that knows parameter names (a rename, like the inner loop's ``alpha`` into
+``tde.alpha``, changes one line here): a study asks for :func:`override` ``(tde_alpha=2.0)`` and
+never spells a node parameter itself.
 """
 from __future__ import annotations
 
