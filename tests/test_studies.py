@@ -103,8 +103,9 @@ def test_ctrl_c_cancels_the_runs_and_leaves_no_process(tmp_path, processes):
     deadline = time.monotonic() + 120
     plant_logs = []
     while time.monotonic() < deadline and len(plant_logs) < 2:  # two graphs are running
-        plant_logs = [p for p in out.glob("runs/uptac/seed*/logs/plant.log")
-                      if "step 0" in p.read_text(errors="replace")]
+        # plant.log per node, graph.log when the graph runs in one process (the default)
+        plant_logs = [p for p in out.glob("runs/uptac/seed*/logs/*.log")
+                      if p.stem in ("plant", "graph") and "step 0" in p.read_text(errors="replace")]
         time.sleep(0.5)
     assert len(plant_logs) == 2
     seen = _descendants(study.pid)
