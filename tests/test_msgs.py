@@ -5,8 +5,13 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from ulpes_msgs.msg import (AssistReference, CycleReport, InnerLoopState, Interaction,
-                            JointTorqueCommand)
+from ulpes_msgs.msg import (
+    AssistReference,
+    CycleReport,
+    InnerLoopState,
+    Interaction,
+    JointTorqueCommand,
+)
 
 # The contract (issue 2): these names must exist; arrays of the 2 joints are fixed-size float64[2].
 CONTRACT = {
@@ -96,8 +101,9 @@ def test_contract_fields_and_roundtrip(msg_type):
 
 
 def test_every_field_documented_with_unit_or_symbol():
-    from ament_index_python.packages import get_package_share_directory
     from pathlib import Path
+
+    from ament_index_python.packages import get_package_share_directory
     share = Path(get_package_share_directory("ulpes_msgs")) / "msg"
     for msg_type in CONTRACT:
         lines = (share / f"{msg_type.__name__}.msg").read_text().splitlines()

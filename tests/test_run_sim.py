@@ -47,7 +47,7 @@ def _graph_processes(out: Path) -> list[int]:
 def _read_with_rosbags(bag: Path):
     """Decode every message with rosbags (not our code); returns {topic: [(log_ns, msg)]}."""
     from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     out = {}

@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 
 from ulpes_common.paramspec import ParameterError, validate
-from ulpes_control.funnels import (FUNNEL_PARAMS, SHIFTING_PARAMS, PerformanceFunnel,
-                                   ShiftingFunction, barrier_argument, check_funnel_params,
-                                   funnel_rate, funnel_value, sec_squared, shifting_rate,
-                                   shifting_value)
+from ulpes_control.funnels import (
+    FUNNEL_PARAMS,
+    SHIFTING_PARAMS,
+    PerformanceFunnel,
+    ShiftingFunction,
+    barrier_argument,
+    check_funnel_params,
+    funnel_rate,
+    funnel_value,
+    sec_squared,
+    shifting_rate,
+    shifting_value,
+)
 
 TD = 0.5
 # Case 1, lower funnel: excess (2e-3, 3e-3), final (7.5e-4, 5e-4)

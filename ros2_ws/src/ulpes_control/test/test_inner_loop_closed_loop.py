@@ -12,8 +12,12 @@ from pathlib import Path
 import pytest
 
 from ulpes_common.paramspec import ParameterError
-from ulpes_control.inner_loop import (INNER_LOOP_PARAMS, InnerLoopController, InnerLoopOutput,
-                                      inner_loop_params)
+from ulpes_control.inner_loop import (
+    INNER_LOOP_PARAMS,
+    InnerLoopController,
+    InnerLoopOutput,
+    inner_loop_params,
+)
 from ulpes_control.tde import AuxiliarySystem, TimeDelayEstimator, saturate
 
 H = 0.001

@@ -9,7 +9,7 @@ import random
 import pytest
 
 from ulpes_common.paramspec import ParameterError, ParamSpec
-from ulpes_control.laws import (ControlLaw, LawInputs, available_laws, make_law, register_law)
+from ulpes_control.laws import ControlLaw, LawInputs, available_laws, make_law, register_law
 from ulpes_control.laws import base as laws_base
 
 

@@ -20,7 +20,7 @@ first step has tau_da' = 0 and theta_p'' = 0.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from ulpes_common.paramspec import ParamSpec
 

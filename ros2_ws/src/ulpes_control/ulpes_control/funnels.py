@@ -15,8 +15,9 @@ Paper corrections (see ``doc/inner_loop.md`` and docs/errata.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 

@@ -23,17 +23,30 @@ a time earlier than the previous one (simulation restarted) resets the controlle
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ulpes_common.paramspec import ParamSpec, validate
-
 from ulpes_control.admittance import ADMITTANCE_PARAMS, AdmittanceFilter
 from ulpes_control.funnels import FUNNEL_PARAMS, SHIFTING_PARAMS
-from ulpes_control.laws import (LawContext, LawInputs, all_law_params, available_laws, law_class,
-                                load_laws)
-from ulpes_control.tde import (ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC,
-                               AuxiliarySystem, TimeDelayEstimator, saturate)
+from ulpes_control.laws import (
+    LawContext,
+    LawInputs,
+    all_law_params,
+    available_laws,
+    law_class,
+    load_laws,
+)
+from ulpes_control.tde import (
+    ALPHA_SPEC,
+    AUXILIARY_PARAMS,
+    TDE_DELAY_SPEC,
+    TORQUE_LIMIT_SPEC,
+    AuxiliarySystem,
+    TimeDelayEstimator,
+    saturate,
+)
 
 JOINTS = 2
 

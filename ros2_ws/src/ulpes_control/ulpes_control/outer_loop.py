@@ -24,19 +24,18 @@ Choices where the paper is silent or wrong (see also ../doc/outer_loop.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from ulpes_common.paramspec import ParamSpec, ParameterError, require, validate
+from ulpes_common.paramspec import ParameterError, ParamSpec, require, validate
 from ulpes_control import trajectory as traj
-
 
 # Impedance (3.4) defaults: 1.25 × the patient's K_p = 85, B_p = 15.5 (docs/model.md#impedance).
 _GAMMA = 1.25
 
-OUTER_LOOP_PARAMS: Tuple[ParamSpec, ...] = (
+OUTER_LOOP_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory.name", "circle",
               "desired path P_d: 'circle' (3.1) or 'case3_curve' (Sect. 4.3), or a path added "
               "with ulpes_control.trajectory.register_path"),
@@ -141,7 +140,7 @@ def mean_torque(acc: InteractionAccumulator) -> float:
     return acc.sum_assist / (2.0 * acc.samples) if acc.samples else 0.0
 
 
-MEAN_ASSIST_DEFINITIONS: Dict[str, Callable[[InteractionAccumulator], float]] = {
+MEAN_ASSIST_DEFINITIONS: dict[str, Callable[[InteractionAccumulator], float]] = {
     "assistance_share": assistance_share,
     "mean_torque": mean_torque,
 }
@@ -175,7 +174,7 @@ class AssistCommand:
     velocity: tuple
     acceleration: tuple
     assist_torque: tuple
-    cycle_report: Optional[CycleSummary] = None
+    cycle_report: CycleSummary | None = None
 
 
 def impedance_assist_torque(theta_d, theta_dot_d, theta_p, theta_dot_p, stiffness,
@@ -194,7 +193,7 @@ class OuterLoopController:
     :meth:`reset`. Times passed to :meth:`update` must not decrease (call :meth:`reset` on a
     simulation reset)."""
 
-    def __init__(self, params: Optional[dict] = None):
+    def __init__(self, params: dict | None = None):
         p = validate(OUTER_LOOP_PARAMS, params, RENAMED_PARAMS)
         require(p["task.k_min"] < p["task.k_max"], "task.k_min", p["task.k_min"],
                 f"less than task.k_max = {p['task.k_max']:g} s")
@@ -235,11 +234,11 @@ class OuterLoopController:
         """Forget all cycles: the next update starts cycle 0 at k_d = k_max."""
         self.cycle = 0
         self.cycle_duration = self._k_max
-        self.cycle_start: Optional[float] = None
-        self.last_time: Optional[float] = None
-        self.last_summary: Optional[CycleSummary] = None
+        self.cycle_start: float | None = None
+        self.last_time: float | None = None
+        self.last_summary: CycleSummary | None = None
         self.interaction.clear()
-        self._schedule: Optional[traj.PhaseSchedule] = None
+        self._schedule: traj.PhaseSchedule | None = None
 
     def record_interaction(self, assist_torque, muscle_torque) -> None:
         """Add one sample of the delivered strap torque τ_a and the voluntary muscle torque τ_p

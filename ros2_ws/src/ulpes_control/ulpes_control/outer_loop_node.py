@@ -16,7 +16,6 @@ from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
-from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS, OuterLoopController
 from ulpes_control.trajectory import path_polyline

@@ -32,8 +32,8 @@ Scalar ``math`` is used on purpose: this runs every 1 ms step and 2-element nump
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Dict, Tuple
 
 import numpy as np
 
@@ -42,7 +42,7 @@ from ulpes_common import kinematics as kin
 TWO_PI = 2.0 * math.pi
 
 # (x, y, dx/dφ, dy/dφ, d²x/dφ², d²y/dφ²), m per revolution^n
-PathPoint = Tuple[float, float, float, float, float, float]
+PathPoint = tuple[float, float, float, float, float, float]
 
 
 class CirclePath:
@@ -95,7 +95,7 @@ class Case3CurvePath:
         return (x, y, dx, dy, ddx, ddy)
 
 
-PATHS: Dict[str, Callable[..., object]] = {
+PATHS: dict[str, Callable[..., object]] = {
     CirclePath.name: CirclePath,
     Case3CurvePath.name: Case3CurvePath,
 }
@@ -126,7 +126,7 @@ def make_path(name: str, centre=(0.35, 0.0), radius: float = 0.15):
 BLENDS = ("cubic", "quintic")
 
 
-def _blend(kind: str, u: float) -> Tuple[float, float, float]:
+def _blend(kind: str, u: float) -> tuple[float, float, float]:
     if kind == "cubic":
         return (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u), u * u * u * (1.0 - 0.5 * u))
     u2 = u * u
@@ -155,7 +155,7 @@ class PhaseSchedule:
         self.r0, self.r1 = float(start_rate), float(target_rate)
         self.th, self.blend = float(blend_time), blend
 
-    def evaluate(self, t: float) -> Tuple[float, float, float]:
+    def evaluate(self, t: float) -> tuple[float, float, float]:
         """(φ, φ̇, φ̈) at time t ≥ t₀ (times before t₀ are treated as t₀)."""
         dt = t - self.t0
         if dt < 0.0:
@@ -177,12 +177,12 @@ class PhaseSchedule:
 class DesiredState:
     """P_d, Ṗ_d, P̈_d (m, m/s, m/s²) and θ_d, θ̇_d, θ̈_d (rad, rad/s, rad/s²), [shoulder, elbow]."""
 
-    endpoint: Tuple[float, float]
-    endpoint_velocity: Tuple[float, float]
-    endpoint_acceleration: Tuple[float, float]
-    position: Tuple[float, float]
-    velocity: Tuple[float, float]
-    acceleration: Tuple[float, float]
+    endpoint: tuple[float, float]
+    endpoint_velocity: tuple[float, float]
+    endpoint_acceleration: tuple[float, float]
+    position: tuple[float, float]
+    velocity: tuple[float, float]
+    acceleration: tuple[float, float]
 
 
 def path_polyline(path, samples: int = 240) -> list[tuple[float, float]]:

@@ -17,13 +17,19 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from record_synth import Messages, stamp
 from ulpes_record.bag_reader import Bag, repair
 from ulpes_record.bag_sink import BagSink, first_field_type, leading_time_ns, stamp_rule
-from ulpes_record.bag_writer import (BagExistsError, BagWriter, interface_file, message_definition,
-                                     qos_profile_dict, write_messages)
+from ulpes_record.bag_writer import (
+    BagExistsError,
+    BagWriter,
+    interface_file,
+    message_definition,
+    qos_profile_dict,
+    write_messages,
+)
 from ulpes_record.cdr_columns import compile_flat_decoder
 
 INTERACTION = "ulpes_msgs/msg/Interaction"

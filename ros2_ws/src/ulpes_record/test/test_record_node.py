@@ -18,7 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # noqa: E402
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
 from ulpes_record.bag_reader import Bag  # noqa: E402
 
@@ -140,6 +140,7 @@ def _rosbags_store(reader) -> object:
 
 def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_node):
     from std_msgs.msg import String
+
     from ulpes_msgs.msg import CycleReport, Interaction
 
     domain = DOMAINS["sigint"]

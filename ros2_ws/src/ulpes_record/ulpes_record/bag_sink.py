@@ -21,7 +21,8 @@ import re
 import struct
 import threading
 import time
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from .bag_writer import BagWriter
 

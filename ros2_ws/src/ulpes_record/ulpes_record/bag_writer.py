@@ -20,8 +20,8 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -311,7 +311,7 @@ class BagWriter:
         self._file.close()
         self.refresh_metadata()
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -31,6 +31,7 @@ def run_rate(steps_per_s: float, seconds: float, domain: int, workdir: Path) -> 
     import rclpy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
+
     from ulpes_common import topics
     from ulpes_msgs.msg import AssistReference, InnerLoopState, Interaction, JointTorqueCommand
 

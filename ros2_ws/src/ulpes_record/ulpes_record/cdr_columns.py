@@ -14,12 +14,12 @@ sequences of messages (e.g. DiagnosticArray), wstrings, big-endian payloads (dec
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-from rosbags.typesys import get_types_from_msg
 from rosbags.interfaces import Nodetype
+from rosbags.typesys import get_types_from_msg
 
 # type -> (struct code, size, column kind)
 _PRIMITIVES = {

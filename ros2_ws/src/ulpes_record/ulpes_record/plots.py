@@ -14,8 +14,8 @@ laws on one scenario). Figures whose topics are missing from a bag are skipped.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from matplotlib.figure import Figure

@@ -4,8 +4,14 @@ import math
 import pytest
 
 from ulpes_common.paramspec import ParameterError
-from ulpes_sim.patient import (CASE1_CAPABILITY_KNOTS, CASE1_CAPABILITY_TIMES,
-                               CASE1_CAPABILITY_VALUES, CapabilitySchedule, Tremor, muscle_torque)
+from ulpes_sim.patient import (
+    CASE1_CAPABILITY_KNOTS,
+    CASE1_CAPABILITY_TIMES,
+    CASE1_CAPABILITY_VALUES,
+    CapabilitySchedule,
+    Tremor,
+    muscle_torque,
+)
 
 
 def paper_case1_km(t):

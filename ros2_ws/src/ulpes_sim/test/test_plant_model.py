@@ -9,8 +9,14 @@ import pytest
 from ulpes_common.kinematics import forward_kinematics, inverse_kinematics
 from ulpes_common.paramspec import ParameterError
 from ulpes_sim import arm_model
-from ulpes_sim.plant_model import (CASE3_OVERRIDES, PLANT_PARAMS, InvalidCommand, Plant,
-                                   PlantConfig, PlantDiverged, explicit_stability_radius)
+from ulpes_sim.plant_model import (
+    CASE3_OVERRIDES,
+    InvalidCommand,
+    Plant,
+    PlantConfig,
+    PlantDiverged,
+    explicit_stability_radius,
+)
 
 DECOUPLED = {"strap.stiffness": (0.0, 0.0), "strap.damping": (0.0, 0.0),
              "patient.capability_values": (0.1, 0.1, 0.1)}

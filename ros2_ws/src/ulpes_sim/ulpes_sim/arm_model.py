@@ -96,7 +96,7 @@ class ArmParams:
     def masses(self) -> tuple[float, float]:
         return self.upper.mass, self.fore.mass
 
-    def with_mass_factors(self, factors) -> "ArmParams":
+    def with_mass_factors(self, factors) -> ArmParams:
         """Masses scaled by ``factors`` (upper, fore), COM inertias scaled by the same factor
         (Table 4's uncertainty: a denser or lighter link of the same shape)."""
         f1, f2 = float(factors[0]), float(factors[1])

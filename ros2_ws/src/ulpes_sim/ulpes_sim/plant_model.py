@@ -40,8 +40,9 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pybullet as p
@@ -51,8 +52,7 @@ from ulpes_common.paramspec import ParameterError, ParamSpec, require, validate
 
 from . import arm_model
 from .arm_model import ArmParams
-from .patient import (CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, CapabilitySchedule,
-                      Tremor)
+from .patient import CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, CapabilitySchedule, Tremor
 from .urdf import arm_urdf, temporary_urdf
 
 _PI = math.pi
@@ -194,7 +194,7 @@ class PlantConfig:
     initial_exo_offset: tuple[float, float]
 
     @classmethod
-    def from_params(cls, values: Mapping[str, Any] | None = None) -> "PlantConfig":
+    def from_params(cls, values: Mapping[str, Any] | None = None) -> PlantConfig:
         """Defaults of :data:`PLANT_PARAMS` overridden by ``values``; every value and the
         cross-parameter conditions are checked (ParameterError names parameter, value, range)."""
         v = validate(PLANT_PARAMS, values)
@@ -638,7 +638,7 @@ class Plant:
             except p.error:
                 pass
 
-    def __enter__(self) -> "Plant":
+    def __enter__(self) -> Plant:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -4,10 +4,22 @@ Importing this package registers ``uptac`` (3.45), ``tde_smc`` (4.1), ``blf_smc`
 ``ipd`` (4.3). Add a law by subclassing ControlLaw and decorating it with
 ``@register_law("name")`` (see ``laws/base.py``); ``load_laws`` imports users' law modules.
 """
-from ulpes_control.laws.base import (CONTEXT_PARAMS, ENTRY_POINT_GROUP, ControlLaw, LawContext,
-                                     LawInputs, LawOutput, all_law_params, available_laws,
-                                     law_class, load_laws, make_law, register_law)
 from ulpes_control.laws import blf_smc, ipd, tde_smc, uptac  # noqa: F401  (register built-ins)
+from ulpes_control.laws.base import (
+    CONTEXT_PARAMS,
+    ENTRY_POINT_GROUP,
+    ControlLaw,
+    LawContext,
+    LawInputs,
+    LawOutput,
+    all_law_params,
+    available_laws,
+    law_class,
+    load_laws,
+    make_law,
+    register_law,
+)
 
-__all__ = ["CONTEXT_PARAMS", "ENTRY_POINT_GROUP", "load_laws", "ControlLaw", "LawContext", "LawInputs", "LawOutput",
-           "all_law_params", "available_laws", "law_class", "make_law", "register_law"]
+__all__ = ["CONTEXT_PARAMS", "ENTRY_POINT_GROUP", "load_laws", "ControlLaw", "LawContext",
+           "LawInputs", "LawOutput", "all_law_params", "available_laws", "law_class", "make_law",
+           "register_law"]

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-
 from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
 
 _HALF_PI = 0.5 * math.pi

@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-
 from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
 
 

@@ -59,7 +59,6 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec, require
-
 from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
 
 _HALF_PI = 0.5 * math.pi
