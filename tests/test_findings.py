@@ -16,7 +16,7 @@ from conftest import REPO
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
-DOMAINS = dict(zip(LAWS, (44, 45, 46, 47)))
+DOMAINS = dict(zip(LAWS, (44, 45, 46, 47), strict=True))
 
 
 @pytest.fixture(scope="module")

@@ -41,6 +41,7 @@ def test_tde_equals_the_lumped_term_of_the_last_interval():
     tde = TimeDelayEstimator(alpha, H)
     x, v = [0.1, -0.2], [0.0, 0.3]
     applied = (0.0, 0.0)
+    prev_x, prev_v = list(x), list(v)                       # the state one step back
     for k in range(200):
         t = k * H
         est = tde.update(t, v, applied)
@@ -65,7 +66,7 @@ def test_tde_with_a_two_step_delay_uses_the_older_interval():
     velocities = [0.0, 0.01, 0.03, 0.06, 0.10]               # accelerations 10, 20, 30, 40
     torques = [0.0, 1.0, 2.0, 3.0, 4.0]                      # torque applied over each interval
     est = [tde.update(k * H, (v, -v), (tau, tau)) for k, (v, tau) in
-           enumerate(zip(velocities, torques))]
+           enumerate(zip(velocities, torques, strict=True))]
     assert est[0] == est[1] == (0.0, 0.0)
     assert est[2][0] == pytest.approx(10.0 - 1.0)           # interval [t - 2H, t - H]
     assert est[4][0] == pytest.approx(30.0 - 3.0)
@@ -126,8 +127,8 @@ def test_every_parameter_is_in_the_package_doc():
 
 def test_parameter_table_contains_every_law_and_the_shared_settings():
     names = {s.name for s in INNER_LOOP_PARAMS}
-    for n in ("law", "tde.alpha", "tde.delay", "model.torque_limit", "model.strap_stiffness", "model.strap_damping",
-              "funnel.predefined_time", "shifting.time", "shifting.offset", "auxiliary.phi",
+    for n in ("law", "tde.alpha", "tde.delay", "model.torque_limit", "model.strap_stiffness",
+              "model.strap_damping", "funnel.predefined_time", "shifting.time", "shifting.offset", "auxiliary.phi",
               "uptac.lambda0", "tde_smc.mu1", "blf_smc.beta2", "ipd.kp"):
         assert n in names
     assert len(names) == len(INNER_LOOP_PARAMS)             # no duplicates
@@ -242,7 +243,7 @@ def mean_abs_error(log, start, end=math.inf):
 def check_common(log):
     for t, out in log:
         assert all_finite(out), (t, out)
-        assert all(abs(tau) <= lim for tau, lim in zip(out.torque_saturated, LIMITS))
+        assert all(abs(tau) <= lim for tau, lim in zip(out.torque_saturated, LIMITS, strict=True))
 
 
 # Bounds on the mean |e| after T_d: TDE-based laws track to ~1e-5 rad here; BLF-SMC (no model
@@ -278,7 +279,7 @@ def test_uptac_with_general_exponents_converges():
     for t, out in log:
         if t >= 0.5:
             assert all(-lo < e < up for e, lo, up in
-                       zip(out.tracking_error, out.funnel_lower, out.funnel_upper))
+                       zip(out.tracking_error, out.funnel_lower, out.funnel_upper, strict=True))
 
 
 @pytest.mark.parametrize("law", ["uptac", "tde_smc", "blf_smc", "ipd"])

@@ -24,8 +24,8 @@ def sec2(x):
 def inputs(e, e_rate, *, t=0.7, dt=0.001, ref=(0.1, -0.2), ref_vel=(0.05, 0.03),
            ref_acc=(0.2, 0.1), f_hat=(0.7, -0.3), q=(0.0, 0.0), lower=(7.5e-4, 5e-4),
            upper=(5e-4, 5e-4), g=1.0, g_rate=0.0):
-    pos = tuple(r + x for r, x in zip(ref, e))
-    vel = tuple(r + x for r, x in zip(ref_vel, e_rate))
+    pos = tuple(r + x for r, x in zip(ref, e, strict=True))
+    vel = tuple(r + x for r, x in zip(ref_vel, e_rate, strict=True))
     return LawInputs(t, dt, pos, vel, ref, ref_vel, ref_acc, f_hat, q, lower, upper,
                      (0.0, 0.0), (0.0, 0.0), g, g_rate)
 

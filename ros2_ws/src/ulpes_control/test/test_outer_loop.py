@@ -1,6 +1,7 @@
 """Tests for ulpes_control.outer_loop: (3.2), (3.4), τ̄_a, cycle timing, hand-over, validation."""
 import dataclasses
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ def test_task_performance_bounded_and_monotone():
     taus = np.linspace(-1e3, 1e3, 4001)
     ks = [ol.task_performance(t, K_MIN, K_MAX, Z1, Z2) for t in taus]
     assert min(ks) >= K_MIN and max(ks) <= K_MAX
-    assert all(b >= a for a, b in zip(ks, ks[1:]))
+    assert all(b >= a for a, b in pairwise(ks))
     assert ks[0] == K_MIN and math.isclose(ks[-1], K_MAX)
     # Unclamped (3.2) would fall below k_min for τ̄_a < ζ2: tanh(0) = 0 gives exactly k_min.
     assert ol.task_performance(Z2, K_MIN, K_MAX, Z1, Z2) == pytest.approx(K_MIN)
@@ -62,7 +63,7 @@ def test_assistance_share_and_mean_torque_on_synthetic_torques():
     gamma, km = 1.25, 0.4
     tau_a, tau_p = gamma * e, km * e  # impedance-like: strap ∝ γ·error, muscle ∝ k_m·error
     acc = ol.InteractionAccumulator()
-    for a, p in zip(tau_a, tau_p):
+    for a, p in zip(tau_a, tau_p, strict=True):
         acc.add(a, p)
     assert ol.assistance_share(acc) == pytest.approx(100 * gamma / (gamma + km), rel=1e-12)
     assert ol.mean_torque(acc) == pytest.approx(np.mean(np.abs(tau_a)), rel=1e-12)

@@ -57,7 +57,7 @@ class AdmittanceFilter:
         if dt != self._coeff_dt:  # recompute only when the step changes
             self._coeff_dt = dt
             coeffs = []
-            for k, b in zip(self.stiffness, self.damping):
+            for k, b in zip(self.stiffness, self.damping, strict=True):
                 tc = b / k
                 a = math.exp(-dt / tc)
                 ratio = (tc / dt) * (1.0 - a)   # in (0, 1) for any dt > 0
@@ -78,7 +78,7 @@ class AdmittanceFilter:
             u_prev, v_prev = self._last_torque, self._last_patient_velocity
             inv_dt, coeffs = 1.0 / dt, self._coefficients(dt)
         offsets, pos, vel, acc = [], [], [], []
-        for j, (k, b) in enumerate(zip(self.stiffness, self.damping)):
+        for j, (k, b) in enumerate(zip(self.stiffness, self.damping, strict=True)):
             x = self.offset[j]
             if coeffs is not None:
                 a, b0, b1 = coeffs[j]

@@ -71,7 +71,7 @@ def check_funnel_params(values: Mapping[str, Any]) -> None:
     for side in ("lower", "upper"):
         excess = values[f"funnel.{side}_initial_excess"]
         final = values[f"funnel.{side}_final"]
-        for joint, (m0, minf) in enumerate(zip(excess, final)):
+        for joint, (m0, minf) in enumerate(zip(excess, final, strict=True)):
             require(m0 > minf, f"funnel.{side}_initial_excess", list(excess),
                     f"each value > funnel.{side}_final (joint {joint}: {m0:g} <= {minf:g}); "
                     "the paper requires mu_0 > mu_inf > 0")
@@ -144,7 +144,7 @@ class PerformanceFunnel:
         decay = math.exp(1.0 - 1.0 / w)
         shape = w * decay                                       # mu = mu0·shape + mu_inf
         slope = 0.0 if t < 0.0 else -(1.0 + 1.0 / w) * decay / td
-        return (tuple([m0 * shape + mi for m0, mi in zip(self.initial_excess, self.final_width)]),
+        return (tuple([m0 * shape + mi for m0, mi in zip(self.initial_excess, self.final_width, strict=True)]),
                 tuple([m0 * slope for m0 in self.initial_excess]))
 
     def value(self, t: float) -> np.ndarray:

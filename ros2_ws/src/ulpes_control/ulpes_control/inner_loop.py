@@ -151,9 +151,9 @@ class InnerLoopController:
         """Replace non-finite input values by the previous sample's (0 before the first), so a
         bad message cannot poison the filter, TDE or law states with NaN."""
         repaired = []
-        for new, old in zip(measured, self._last_measured):
+        for new, old in zip(measured, self._last_measured, strict=True):
             pair = []
-            for v, v_old in zip(new, old):
+            for v, v_old in zip(new, old, strict=True):
                 if not math.isfinite(v):
                     v = v_old
                     self.repaired_samples += 1

@@ -98,7 +98,7 @@ class TimeDelayEstimator:
         inv_dt = 1.0 / (t1 - t0)
         alpha = self.alpha
         self._estimate = tuple([(b - a) * inv_dt - alpha * tau
-                                for a, b, tau in zip(v0, v1, tau1)])
+                                for a, b, tau in zip(v0, v1, tau1, strict=True)])
         return self._estimate
 
 

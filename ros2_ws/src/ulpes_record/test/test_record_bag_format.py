@@ -228,7 +228,7 @@ def test_flat_decoder_equals_mcap_ros2_on_every_field(msgs):
                     reference_position=[0.1, -0.2], tracking_error=[1e-3, -2e-3],
                     funnel_lower=[0.5, 0.25], shifting=0.75, funnel_violation=[True, False],
                     torque_saturated=[19.0, -9.5])
-    assert dict(zip(fast.names, fast.decode(data))) == flatten_message(slow(data))
+    assert dict(zip(fast.names, fast.decode(data), strict=True)) == flatten_message(slow(data))
 
 
 def test_writer_refuses_an_existing_bag(tmp_path):

@@ -225,7 +225,7 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             recorded.setdefault(conn.topic, []).append((t, bytes(raw), conn.msgtype))
     for topic, msgs in published.items():
         assert len(recorded.get(topic, [])) == len(msgs), topic
-        for (t, raw, msgtype), msg in zip(recorded[topic], msgs):
+        for (t, raw, msgtype), msg in zip(recorded[topic], msgs, strict=True):
             # The wire bytes: exactly the CDR rosbags' serializer makes of the decoded message
             # (zeros in alignment gaps, unlike rclpy's serialize_message), then only the zeros
             # DDS pads a payload with to a multiple of 4: deterministic, reproducible bytes.
@@ -233,7 +233,7 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             assert raw[:len(cdr)] == cdr
             assert raw[len(cdr):] == bytes(len(raw) - len(cdr)) and len(raw) % 4 == 0
             assert deserialize_message(raw, type(msg)) == msg  # every field, as published
-    for (t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC]):
+    for (t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC], strict=True):
         d = store.deserialize_cdr(raw, msgtype)
         assert (d.header.stamp.sec, d.header.stamp.nanosec, d.header.frame_id) == (
             msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id)
@@ -305,7 +305,7 @@ def test_sigkill_leaves_all_but_the_last_chunk(tmp_path, start_recorder, ros_nod
     got = [data for _topic, _type, _t, data in bag.raw_messages([INTERACTION_TOPIC])]
     assert 0 < len(got) <= len(sent)  # equal only if the last message closed a chunk
     # What survived is exactly the first messages ...
-    for data, msg in zip(got, sent_msgs):
+    for data, msg in zip(got, sent_msgs, strict=False):  # got: a prefix of sent_msgs
         assert deserialize_message(data, Interaction) == msg
     # ... and what was lost fits in one chunk (message record = 31 bytes + payload, and the
     # payload is at least rclpy's serialization minus its 8 bytes of padding).

@@ -168,11 +168,11 @@ def rows_to_columns(decoder: FlatDecoder, rows: list[list]) -> dict[str, np.ndar
     padded with NaN (numbers) or '' (strings) where a message's sequence was shorter."""
     out: dict[str, np.ndarray] = {}
     if not rows:
-        for name, kind in zip(decoder.names, decoder.kinds):
+        for name, kind in zip(decoder.names, decoder.kinds, strict=True):
             if kind in "fibs":
                 out[name] = np.array([], dtype=_dtype(kind))
         return out
-    for name, kind, values in zip(decoder.names, decoder.kinds, zip(*rows)):
+    for name, kind, values in zip(decoder.names, decoder.kinds, zip(*rows, strict=True), strict=True):
         if kind == "i":
             out[name] = np.asarray(values)  # int64, or uint64 beyond its range
         elif kind in "fb":

@@ -104,7 +104,7 @@ def test_coupled_swing_matches_closed_form_integration(plants):
     ref = closed_form_run(plant, commands)
     got = run_plant(plant, commands)
     assert np.linalg.norm(got[-1][1] - got[0][1]) > 0.05  # the patient really swung
-    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref))
+    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref, strict=True))
     assert err < 1e-9
 
 
@@ -119,7 +119,7 @@ def test_swing_with_gravity_muscle_tremor_offset_com_matches_closed_form(plants)
     desired = ((0.6, 1.0), (0.5, -0.2))
     ref = closed_form_run(plant, commands, desired)
     got = run_plant(plant, commands, desired)
-    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref))
+    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref, strict=True))
     assert err < 1e-9
 
 
@@ -270,7 +270,7 @@ def test_case3_masses_reproducible_with_seed_and_within_table4(plants):
     assert a.exo_arm != c.exo_arm and a.patient_arm != c.patient_arm
     nominal = (arm_model.default_exo_arm(), arm_model.default_patient_arm())
     for plant in (a, c):
-        for arm, nom in zip((plant.exo_arm, plant.patient_arm), nominal):
+        for arm, nom in zip((plant.exo_arm, plant.patient_arm), nominal, strict=True):
             for link, nl in ((arm.upper, nom.upper), (arm.fore, nom.fore)):
                 f = link.mass / nl.mass
                 assert 0.9 <= f <= 1.1 and f != 1.0

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
+from itertools import pairwise
 
 from ulpes_common.paramspec import require
 
 CASE1_CAPABILITY_TIMES = (0.0, 6.0, 24.0)
 CASE1_CAPABILITY_VALUES = (0.1, 0.1, 1.0)
-CASE1_CAPABILITY_KNOTS = tuple(zip(CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES))
+CASE1_CAPABILITY_KNOTS = tuple(zip(CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, strict=True))
 
 
 class CapabilitySchedule:
@@ -41,7 +42,7 @@ class CapabilitySchedule:
                 "at least one finite knot time (s)")
         require(len(values) == len(times), values_name, values,
                 f"as many values as {times_name} has times ({len(times)})")
-        require(all(b > a for a, b in zip(times, times[1:])), times_name, times,
+        require(all(b > a for a, b in pairwise(times)), times_name, times,
                 "strictly increasing knot times (s)")
         require(all(0.0 < v <= 1.0 for v in values), values_name, values,
                 "every value in (0, 1] (k_m, Eq. 3.3)")
@@ -52,7 +53,7 @@ class CapabilitySchedule:
 
     @property
     def knots(self) -> tuple[tuple[float, float], ...]:
-        return tuple(zip(self.times, self.values))
+        return tuple(zip(self.times, self.values, strict=True))
 
     def __call__(self, t: float) -> float:
         """k_m at time ``t`` s."""

@@ -172,7 +172,7 @@ class ControlLaw:
         """-mu_el < e < mu_eu violated, per joint (for laws without a barrier function)."""
         return tuple([not (-lo < p - r < up) for p, r, lo, up in zip(
             inputs.exo_position, inputs.reference_position, inputs.funnel_lower,
-            inputs.funnel_upper)])
+            inputs.funnel_upper, strict=True)])
 
 
 def register_law(name: str):

@@ -137,9 +137,9 @@ class Uptac(ControlLaw):
         # lambda1 slopes 2·mu_M/mu_m (Assumption 3.3: mu_M = 2·mu0/T_d, mu_m = mu_inf)
         lo, up = common.funnel_lower, common.funnel_upper
         self._slope_lower = tuple(float(2.0 * m / n)
-                                  for m, n in zip(lo.rate_bound, lo.lower_bound))
+                                  for m, n in zip(lo.rate_bound, lo.lower_bound, strict=True))
         self._slope_upper = tuple(float(2.0 * m / n)
-                                  for m, n in zip(up.rate_bound, up.lower_bound))
+                                  for m, n in zip(up.rate_bound, up.lower_bound, strict=True))
         floor = self.params["uptac.s2_floor"]
         self._s2_floor = floor
         self._floor_comp1 = floor ** (self._k_comp1_s2 - 1.0)
@@ -184,7 +184,7 @@ class Uptac(ControlLaw):
         if dt > 0.0:  # explicit Euler of (3.47) over the interval that just ended
             limit, leak = self._zeta_limit, self._leakage
             zeta = []
-            for z, rate in zip(self.adaptive_estimate, self._adaptive_rate):
+            for z, rate in zip(self.adaptive_estimate, self._adaptive_rate, strict=True):
                 z += dt * (rate - leak * z)
                 zeta.append(limit if z > limit else -limit if z < -limit else z)
             self.adaptive_estimate = tuple(zeta)
