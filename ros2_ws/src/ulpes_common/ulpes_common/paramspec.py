@@ -51,6 +51,7 @@ class ParamSpec:
 
     @property
     def is_array(self) -> bool:
+        """A list-valued parameter (its default is a list or tuple)."""
         return isinstance(self.default, (list, tuple))
 
     @property
@@ -130,6 +131,7 @@ class ParamSpec:
 
 
 def defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """{name: default} of ``specs``, each default checked against its own range."""
     return {s.name: s.check(s.default) for s in specs}
 
 
@@ -179,6 +181,7 @@ def require(condition: bool, name: str, value: Any, allowed: str) -> None:
 
 
 def doc_table(specs: Iterable[ParamSpec]) -> str:
+    """The Markdown table (parameter, default, unit, allowed, description) of ``specs``."""
     rows = ["| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
     rows += [s.doc_line() for s in specs]
     return "\n".join(rows)

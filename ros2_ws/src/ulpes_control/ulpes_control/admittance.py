@@ -48,6 +48,7 @@ class AdmittanceFilter:
         self.reset()
 
     def reset(self) -> None:
+        """Zero offset Delta_theta and forget the last input (the next update starts afresh)."""
         n = len(self.stiffness)
         self.offset = (0.0,) * n           # Delta_theta
         self._last_torque = None           # u_{k-1}

@@ -197,19 +197,23 @@ class ShiftingFunction:
     offset: float
 
     def value_and_rate(self, t: float) -> tuple[float, float]:
+        """(g_s(t), dg_s/dt) of (3.14), continuous form; see :func:`shifting_value`."""
         ramp = max(t, 0.0) / self.shifting_time + self.offset
         if ramp >= 1.0:
             return 1.0, 0.0
         return ramp, (1.0 / self.shifting_time if t >= 0.0 else 0.0)
 
     def value(self, t: float) -> float:
+        """g_s(t) of (3.14), continuous form."""
         return self.value_and_rate(t)[0]
 
     def rate(self, t: float) -> float:
+        """dg_s/dt at t (the right derivative at the kink)."""
         return self.value_and_rate(t)[1]
 
 
 def shifting_from_params(values: Mapping[str, Any]) -> ShiftingFunction:
+    """g_s of (3.14) from validated ``shifting.*`` parameters."""
     return ShiftingFunction(values["shifting.time"], values["shifting.offset"])
 
 

@@ -52,6 +52,7 @@ JOINTS = 2
 
 
 def law_spec() -> ParamSpec:
+    """The ``law`` parameter; its choices are the laws registered when it is called."""
     return ParamSpec("law", "uptac", "inner-loop control law (registered name): uptac (3.45), "
                      "tde_smc (4.1), blf_smc (4.2), ipd (4.3), or a user's law", "",
                      choices=available_laws())

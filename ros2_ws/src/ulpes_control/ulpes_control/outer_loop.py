@@ -110,6 +110,7 @@ class InteractionAccumulator:
         self.clear()
 
     def clear(self) -> None:
+        """Zero the sums and counts (start of a cycle)."""
         self.sum_assist = 0.0
         self.sum_muscle = 0.0
         self.samples = 0

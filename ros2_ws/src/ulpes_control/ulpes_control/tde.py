@@ -69,11 +69,13 @@ class TimeDelayEstimator:
         self.reset()
 
     def reset(self) -> None:
+        """Forget the history: F_hat = 0 until there is a sample Delta old again."""
         self._history: deque = deque()  # (time, velocity tuple, applied-torque tuple)
         self._estimate = (0.0,) * self.joints
 
     @property
     def estimate(self) -> tuple[float, ...]:
+        """The last F_hat of (3.8), per joint (0 before the first estimate)."""
         return self._estimate
 
     def update(self, time: float, velocity: Sequence[float],
@@ -139,6 +141,7 @@ class AuxiliarySystem:
         self.reset()
 
     def reset(self) -> None:
+        """q = 0 for every joint."""
         self.state = (0.0,) * len(self.phi)
 
     def _decay(self, dt: float) -> tuple[float, ...]:

@@ -56,6 +56,7 @@ class CirclePath:
         self.r = float(radius)
 
     def evaluate(self, phase: float) -> PathPoint:
+        """(x, y) of (3.1) at phase φ and its first two φ-derivatives (m per revolution^n)."""
         a = TWO_PI * phase
         c, s = math.cos(a), math.sin(a)
         r, w = self.r, TWO_PI
@@ -78,6 +79,7 @@ class Case3CurvePath:
         self.a = float(radius)
 
     def evaluate(self, phase: float) -> PathPoint:
+        """(x, y) of the Sect. 4.3 curve at phase φ and its first two φ-derivatives."""
         u = TWO_PI * phase
         s1, c1 = math.sin(u), math.cos(u)
         s2, c2 = math.sin(2.0 * u), math.cos(2.0 * u)

@@ -90,10 +90,12 @@ class ArmParams:
 
     @property
     def lengths(self) -> tuple[float, float]:
+        """(l_1, l_2): upper-arm and forearm lengths, m."""
         return self.upper.length, self.fore.length
 
     @property
     def masses(self) -> tuple[float, float]:
+        """(m_1, m_2): upper-arm and forearm masses, kg."""
         return self.upper.mass, self.fore.mass
 
     def with_mass_factors(self, factors) -> ArmParams:

@@ -53,6 +53,7 @@ class CapabilitySchedule:
 
     @property
     def knots(self) -> tuple[tuple[float, float], ...]:
+        """The (time s, k_m) knots."""
         return tuple(zip(self.times, self.values, strict=True))
 
     def __call__(self, t: float) -> float:
@@ -87,6 +88,7 @@ class Tremor:
         self.active = self.amplitude != (0.0, 0.0)
 
     def __call__(self, t: float) -> tuple[float, float]:
+        """τ_t(t) per joint [shoulder, elbow], N·m."""
         if not self.active:
             return 0.0, 0.0
         s = math.sin(self.omega * t + self.phase)

@@ -459,6 +459,7 @@ class Plant:
 
     @property
     def step_index(self) -> int:
+        """Steps taken since the start or the last reset."""
         return self._step_index
 
     @property
@@ -468,6 +469,7 @@ class Plant:
 
     @property
     def counters(self) -> dict[str, Any]:
+        """Steps and per-joint saturation counts, for a run summary."""
         return {"steps": self._step_index, "saturation": self.saturation_counts}
 
     def _draw_noise(self) -> None:

@@ -147,6 +147,7 @@ class ControlLaw:
         """Clear internal state (adaptive estimates, memories); called at start and on reset."""
 
     def update(self, inputs: LawInputs) -> LawOutput:  # pragma: no cover - interface
+        """tau_c per joint for one control step from ``inputs``; every law implements it."""
         raise NotImplementedError
 
     def torque_given_auxiliary(self, joint: int, auxiliary: float,
@@ -263,6 +264,7 @@ def available_laws() -> tuple[str, ...]:
 
 
 def law_class(name: str) -> type[ControlLaw]:
+    """The registered law class ``name``; ParameterError on ``law`` if there is none."""
     try:
         return _REGISTRY[name]
     except KeyError:

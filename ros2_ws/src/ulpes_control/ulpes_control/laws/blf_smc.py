@@ -70,6 +70,7 @@ class BlfSmc(ControlLaw):
         self._inv_alpha = 1.0 / common.alpha
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_c of (4.2) per joint for one control step."""
         clip = self.context.barrier_clip
         torques, violations = [], []
         for j in range(self.joints):

@@ -29,6 +29,7 @@ class Ipd(ControlLaw):
         self._inv_alpha = 1.0 / common.alpha
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_c of (4.3), corrected sign, per joint for one control step."""
         torques = [
             -self._inv_alpha * (inputs.lumped_estimate[j] - inputs.reference_acceleration[j]
                                 + self.kp * (inputs.exo_position[j] - inputs.reference_position[j])

@@ -72,6 +72,7 @@ class TdeSmc(ControlLaw):
         return self._l1 * e + self._l2 * e * a, self._l1 + 2.0 * self._l2 * a
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_c of (4.1) per joint for one control step."""
         torques = []
         for j in range(self.joints):
             e = inputs.exo_position[j] - inputs.reference_position[j]

@@ -150,6 +150,7 @@ class Uptac(ControlLaw):
         self.reset()
 
     def reset(self) -> None:
+        """Zero the adaptive estimates of (3.47) and forget the frozen step terms."""
         self.adaptive_estimate = (0.0,) * self.joints
         self._adaptive_rate = (0.0,) * self.joints
         self._frozen = [None] * self.joints
@@ -177,9 +178,11 @@ class Uptac(ControlLaw):
 
     def torque_given_auxiliary(self, joint: int, auxiliary: float,
                                velocity_change: float = 0.0) -> float:
+        """tau_v of (3.45) for ``joint`` at q = ``auxiliary`` (see ControlLaw)."""
         return self._torque(joint, auxiliary, velocity_change)[0]
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_v of (3.45) per joint; first advances the adaptive law (3.47) over the last dt."""
         dt = inputs.dt
         if dt > 0.0:  # explicit Euler of (3.47) over the interval that just ended
             limit, leak = self._zeta_limit, self._leakage
