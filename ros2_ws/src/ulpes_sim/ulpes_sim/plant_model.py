@@ -459,7 +459,7 @@ class Plant:
 
     @property
     def step_index(self) -> int:
-        """Steps taken since the start or the last reset."""
+        """Steps taken so far (the current state is at time step_index·Δ)."""
         return self._step_index
 
     @property
