@@ -30,7 +30,7 @@ def time_plant(params, steps: int) -> float:
         qd, dqd = (-0.5, 1.05), (0.1, 0.0)
         step, measure = plant.apply_and_step, plant.measure
         t0 = time.perf_counter()
-        for i in range(steps):
+        for _ in range(steps):
             step((3.0, 1.0), qd, dqd)
             measure()
         return (time.perf_counter() - t0) / steps * 1e6

@@ -70,4 +70,4 @@ def test_other_domain_sees_nothing(processes, ros_env):
     out, _ = sub.communicate(timeout=30)
     pub.wait(timeout=30)
     assert sub.returncode == 0, out
-    assert not [l for l in out.splitlines() if l and l[0].isdigit()], out
+    assert not [line for line in out.splitlines() if line and line[0].isdigit()], out

@@ -50,7 +50,7 @@ def test_ramp_input_is_integrated_exactly():
     tc = b / k
     f = AdmittanceFilter((k, k), (b, b))
     hist = run(f, lambda t: (rate * t, -rate * t), 300)
-    for t, (pos, vel, acc), offset in hist[1:]:
+    for t, (_pos, vel, acc), offset in hist[1:]:
         exact = rate / k * (t - tc * (1 - math.exp(-t / tc)))
         exact_rate = rate / k * (1 - math.exp(-t / tc))
         exact_acc = rate / k * math.exp(-t / tc) / tc

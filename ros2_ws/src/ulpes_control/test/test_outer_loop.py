@@ -276,6 +276,6 @@ def test_case3_parameters_accepted():
 def test_outputs_always_finite_over_a_run():
     for params in ({}, {"handover.enabled": True, "trajectory.name": "case3_curve"}):
         ctrl = ol.OuterLoopController(params)
-        for k, c in _run(ctrl, 9000, share=30.0, patient=((0.4, 1.2), (0.5, -0.5)))[::7]:
+        for _k, c in _run(ctrl, 9000, share=30.0, patient=((0.4, 1.2), (0.5, -0.5)))[::7]:
             for f in ("endpoint_desired", "position", "velocity", "acceleration", "assist_torque"):
                 assert np.all(np.isfinite(getattr(c, f)))

@@ -174,7 +174,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
     # re-subscribed with the QoS offered): what the graph waits for before its first step.
     _wait_for(lambda: node.count_publishers(READY) > 0, 15, "the recorder's ready topic")
     for pub in (pub_clock, pub_inter, pub_cycle, pub_be):
-        _wait_for(lambda: pub.get_subscription_count() > 0, 15, f"recorder on {pub.topic_name}")
+        _wait_for(lambda pub=pub: pub.get_subscription_count() > 0, 15,
+                  f"recorder on {pub.topic_name}")
 
     published: dict[str, list] = {"/clock": [], INTERACTION_TOPIC: [], "/ulpes/outer/cycle": [],
                                   "/itest/late": [], "/itest/listed_best_effort": []}
@@ -225,7 +226,7 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             recorded.setdefault(conn.topic, []).append((t, bytes(raw), conn.msgtype))
     for topic, msgs in published.items():
         assert len(recorded.get(topic, [])) == len(msgs), topic
-        for (t, raw, msgtype), msg in zip(recorded[topic], msgs, strict=True):
+        for (_t, raw, msgtype), msg in zip(recorded[topic], msgs, strict=True):
             # The wire bytes: exactly the CDR rosbags' serializer makes of the decoded message
             # (zeros in alignment gaps, unlike rclpy's serialize_message), then only the zeros
             # DDS pads a payload with to a multiple of 4: deterministic, reproducible bytes.
@@ -233,7 +234,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             assert raw[:len(cdr)] == cdr
             assert raw[len(cdr):] == bytes(len(raw) - len(cdr)) and len(raw) % 4 == 0
             assert deserialize_message(raw, type(msg)) == msg  # every field, as published
-    for (t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC], strict=True):
+    for (_t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC],
+                                       strict=True):
         d = store.deserialize_cdr(raw, msgtype)
         assert (d.header.stamp.sec, d.header.stamp.nanosec, d.header.frame_id) == (
             msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id)

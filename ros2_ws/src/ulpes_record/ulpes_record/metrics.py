@@ -146,7 +146,7 @@ def missing_steps(bag: Bag, step: float | None) -> dict[str, int] | None:
     start = min(s[0] for s in spans.values())
     topics = bag.topics
     out = {}
-    for topic, (first, last) in spans.items():
+    for topic, (_first, last) in spans.items():
         expected = int(round((last - start) / 1e9 / step)) + 1
         out[topic] = expected - topics[topic].count
     return out

@@ -220,10 +220,11 @@ class Recorder(Node):
         if p["ready.topic"]:
             self._ready_timer = self.create_timer(_READY_PERIOD, self._check_ready,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
+        discovery = (f"every {p['record.discovery_period']:g} s" if self._discover_all
+                     else "off")
         self.get_logger().info(
             f"recording {len(self._recordings)} topics to {self._bag.folder} "
-            f"(chunks {p['bag.chunk_size']} B, {p['bag.compression']}; "
-            f"discovery {'every %g s' % p['record.discovery_period'] if self._discover_all else 'off'})")
+            f"(chunks {p['bag.chunk_size']} B, {p['bag.compression']}; discovery {discovery})")
 
     # --- bag content -------------------------------------------------------------------------
     def _store_run_info(self, scenario_text: bytes | None) -> None:
