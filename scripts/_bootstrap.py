@@ -71,7 +71,8 @@ def _check_toolchain() -> None:
     missing = [t for t in ("cmake", "c++", "cc") if shutil.which(t) is None]
     if missing:
         raise BootstrapError(
-            f"missing build tools: {', '.join(missing)} (needed to build the ulpes_msgs interfaces). "
+            f"missing build tools: {', '.join(missing)} "
+            "(needed to build the ulpes_msgs interfaces). "
             "Install them with `apt-get install cmake g++` and run again.")
 
 
@@ -109,8 +110,9 @@ def _ensure_venv() -> bool:
         _run([str(_venv_python()), "-m", "pip", "install", "--disable-pip-version-check",
               "--no-deps", "-r", str(LOCK)], "pip install of the lock file", log=log)
     except BootstrapError as exc:
-        raise BootstrapError(f"{exc}\n  If the package registry refused or timed out, check network "
-                             "access to PyPI and run again; nothing is left half-stamped.") from None
+        raise BootstrapError(f"{exc}\n  If the package registry refused or timed out, check "
+                             "network access to PyPI and run again; nothing is left "
+                             "half-stamped.") from None
     _repair_cmake_exports()
     _write_stamp("lock", digest)
     _write_stamp("build", "")  # the environment changed: rebuild everything
@@ -132,8 +134,8 @@ def _repair_cmake_exports() -> None:
     fixed = 0
     for f in (VENV / "share").glob("*/cmake/export_*__rosidl_generator_pyExport.cmake"):
         text = f.read_text()
-        new = (text.replace("/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include",
-                            np_inc)
+        new = (text.replace("/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core"
+                            "/include", np_inc)
                    .replace("/opt/python/cp311-cp311/include/python3.11", py_inc))
         if new != text:
             f.write_text(new)

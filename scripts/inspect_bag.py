@@ -1,21 +1,28 @@
-import sys, pathlib; sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent)); import _bootstrap; _bootstrap.ensure()  # noqa: E401,E702,E501
-USAGE = """Inspect a ULPES-Sim bag (a recorded run), with no ROS graph running; works on copied bags.
+#!/usr/bin/env python3
+"""Inspect a ULPES-Sim bag (a recorded run), with no ROS graph running; works on copied bags.
 
-    python3 scripts/inspect_bag.py info BAG                  topics, types, counts, duration, scenario
-    python3 scripts/inspect_bag.py metrics BAG [--json]      the run summary (ulpes_record.metrics)
+    python3 scripts/inspect_bag.py info BAG              topics, types, counts, duration, scenario
+    python3 scripts/inspect_bag.py metrics BAG [--json]  the run summary (ulpes_record.metrics)
     python3 scripts/inspect_bag.py export BAG --topic T [--out F.csv]
-                                                             one topic as CSV, flattened field names
-    python3 scripts/inspect_bag.py plot BAG [--out DIR]      the PNG figures (default BAG/../plots)
-    python3 scripts/inspect_bag.py repair BAG OUT            rewrite a crash-truncated bag as a complete one
+                                                         one topic as CSV, flattened field names
+    python3 scripts/inspect_bag.py plot BAG [--out DIR]  the PNG figures (default BAG/../plots)
+    python3 scripts/inspect_bag.py repair BAG OUT        rewrite a crash-truncated bag as complete
     python3 scripts/inspect_bag.py animate BAG [--out run.gif|run.mp4] [--speed X] [--from T --to T]
-                                                             the arms in the plane (ulpes_record.animate)
+                                                        the arms in the plane (ulpes_record.animate)
 
 BAG is a bag folder (metadata.yaml + .mcap) or an .mcap file.
 """
-import argparse  # noqa: E402
-import csv  # noqa: E402
-import json  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _bootstrap  # noqa: E402
+
+_bootstrap.ensure()
+USAGE = __doc__
 
 
 def _open(path: str):
@@ -33,10 +40,12 @@ def cmd_info(args) -> int:
         print(json.dumps(s, indent=2))
         return 0
     print(f"bag:       {s['path']}")
-    print(f"file:      {s['file']}  ({'complete' if s['complete'] else 'TRUNCATED: ' + s.get('truncation', '')})")
+    state = "complete" if s["complete"] else "TRUNCATED: " + s.get("truncation", "")
+    print(f"file:      {s['file']}  ({state})")
     print(f"written by {s['library']}")
     if s["start_s"] is not None:
-        print(f"time:      {s['start_s']:.3f} .. {s['end_s']:.3f} s (sim), duration {s['duration_s']:.3f} s")
+        print(f"time:      {s['start_s']:.3f} .. {s['end_s']:.3f} s (sim), "
+              f"duration {s['duration_s']:.3f} s")
     print(f"messages:  {s['message_count']}")
     run = s["run_info"]
     print(f"scenario:  {s['scenario_name'] or run.get('scenario', '-')}")
@@ -158,7 +167,8 @@ def main(argv=None) -> int:
     p = sub.add_parser("animate", help="an animation of the arms (GIF, or MP4 with ffmpeg)")
     p.add_argument("bag")
     p.add_argument("--out", default="run.gif",
-                   help="run.gif (default), run.mp4 (needs ffmpeg), or frame.png (one still at --from)")
+                   help="run.gif (default), run.mp4 (needs ffmpeg), "
+                        "or frame.png (one still at --from)")
     p.add_argument("--speed", type=float, default=1.0, help="sim seconds per second (default 1)")
     p.add_argument("--from", dest="t_from", type=float, default=None, help="start, s sim")
     p.add_argument("--to", dest="t_to", type=float, default=None, help="end, s sim")

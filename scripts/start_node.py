@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Start one ULPES-Sim node by itself, for users who wire their own graph.
 
-    python3 scripts/start_node.py plant|outer_loop|inner_loop|recorder [--params-file F] [--ros-args ...]
+    python3 scripts/start_node.py plant|outer_loop|inner_loop|recorder
+                                  [--params-file F] [--ros-args ...]
 
 The node runs in the foreground with the workspace environment (set up on first use). All nodes
 take ``use_sim_time`` from the params file (the scenario files set it for every node).

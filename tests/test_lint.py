@@ -26,7 +26,6 @@ def _ruff(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
                           text=True, timeout=120)
 
 
-@pytest.mark.skip(reason="TEMPORARY (lead): lint fix runs after the branches merge")
 def test_ruff_check_finds_nothing():
     result = _ruff("check", "--output-format", "concise", ".")
     assert result.returncode == 0, result.stdout + result.stderr

@@ -16,5 +16,6 @@ setup(
     maintainer_email="dev@ulpes-sim.invalid",
     description="ULPES outer- and inner-loop controllers.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["outer_loop = ulpes_control.outer_loop_node:main", "inner_loop = ulpes_control.inner_loop_node:main"]},
+    entry_points={"console_scripts": ["outer_loop = ulpes_control.outer_loop_node:main",
+                                      "inner_loop = ulpes_control.inner_loop_node:main"]},
 )

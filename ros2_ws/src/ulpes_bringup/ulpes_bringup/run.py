@@ -245,7 +245,8 @@ def main(argv=None, repo: Path | None = None) -> int:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"  # log lines reach us (and the progress bar) at once
+    # Unbuffered: log lines reach us (and the progress bar) at once.
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
     env["PYTHONUNBUFFERED"] = "1"
     env[OUTCOME_DIR_ENV] = str(out / "logs")  # each node reports how it ended (outcome.py)
 
@@ -481,7 +482,8 @@ def _print_summary(summary: dict) -> None:
             lines.append(f"  {'real-time factor':30s} {summary['real_time_factor']:.3g}")
     lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
     if summary.get("peak_graph_memory_mib"):
-        lines.append(f"  {'peak memory of the graph':30s} {summary['peak_graph_memory_mib']:.0f} MiB")
+        lines.append(f"  {'peak memory of the graph':30s} "
+                     f"{summary['peak_graph_memory_mib']:.0f} MiB")
     bag = Path(summary["bag"]) if "bag" in summary else None
     if bag is not None and bag.is_dir():
         size = sum(f.stat().st_size for f in bag.iterdir()) / 2**20

@@ -2,7 +2,8 @@
 
 run_sim (or any supervisor) learns a node's outcome from its exit code and, when the environment
 variable ``ULPES_OUTCOME_DIR`` names a folder, from ``<folder>/<node>.outcome.json`` that the
-node writes as it stops (``{"node", "code", "status", "message"}``), never from log text. No rclpy here.
+node writes as it stops (``{"node", "code", "status", "message"}``), never from log text. No
+rclpy here.
 """
 from __future__ import annotations
 

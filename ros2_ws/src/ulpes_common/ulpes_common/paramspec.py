@@ -117,7 +117,8 @@ class ParamSpec:
                 raise bad
             return tuple(float(v) for v in value)
         if isinstance(self.default, int):
-            if isinstance(value, bool) or not isinstance(value, int) or not self._check_number(value):
+            if (isinstance(value, bool) or not isinstance(value, int)
+                    or not self._check_number(value)):
                 raise bad
             return int(value)
         if not self._check_number(value):

@@ -45,7 +45,8 @@ def _ros_default(spec: ParamSpec) -> Any:
 
 
 def _coerce(spec: ParamSpec, value: Any) -> Any:
-    # YAML writes `1` for 1.0 and `[20, 10]` for [20.0, 10.0]: accept ints where floats are declared.
+    # YAML writes `1` for 1.0 and `[20, 10]` for [20.0, 10.0]: accept ints where floats are
+    # declared.
     if _declared_type(spec) == Parameter.Type.DOUBLE and isinstance(value, int) \
             and not isinstance(value, bool):
         return float(value)

@@ -128,8 +128,8 @@ def test_every_parameter_is_in_the_package_doc():
 def test_parameter_table_contains_every_law_and_the_shared_settings():
     names = {s.name for s in INNER_LOOP_PARAMS}
     for n in ("law", "tde.alpha", "tde.delay", "model.torque_limit", "model.strap_stiffness",
-              "model.strap_damping", "funnel.predefined_time", "shifting.time", "shifting.offset", "auxiliary.phi",
-              "uptac.lambda0", "tde_smc.mu1", "blf_smc.beta2", "ipd.kp"):
+              "model.strap_damping", "funnel.predefined_time", "shifting.time", "shifting.offset",
+              "auxiliary.phi", "uptac.lambda0", "tde_smc.mu1", "blf_smc.beta2", "ipd.kp"):
         assert n in names
     assert len(names) == len(INNER_LOOP_PARAMS)             # no duplicates
     assert all(s.description and s.allowed() for s in inner_loop_params())

@@ -144,7 +144,8 @@ class PerformanceFunnel:
         decay = math.exp(1.0 - 1.0 / w)
         shape = w * decay                                       # mu = mu0·shape + mu_inf
         slope = 0.0 if t < 0.0 else -(1.0 + 1.0 / w) * decay / td
-        return (tuple([m0 * shape + mi for m0, mi in zip(self.initial_excess, self.final_width, strict=True)]),
+        return (tuple([m0 * shape + mi
+                       for m0, mi in zip(self.initial_excess, self.final_width, strict=True)]),
                 tuple([m0 * slope for m0 in self.initial_excess]))
 
     def value(self, t: float) -> np.ndarray:

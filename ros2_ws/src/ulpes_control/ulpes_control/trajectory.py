@@ -1,4 +1,4 @@
-"""Desired rehabilitation trajectory P_d (Eq. 3.1 and the Case-3 curve) and θ_d, θ̇_d, θ̈_d (no rclpy).
+"""Desired rehabilitation trajectory P_d (Eq. 3.1, the Case-3 curve) and θ_d, θ̇_d, θ̈_d (no rclpy).
 
 A path is a closed curve parametrised by the *phase* φ, measured in revolutions: one revolution
 (φ from 0 to 1) is one rehabilitation cycle (Sect. 3.1). Paths return P(φ), dP/dφ and d²P/dφ²
@@ -152,7 +152,8 @@ class PhaseSchedule:
             raise ValueError(f"unknown blend {blend!r}: one of {', '.join(BLENDS)}")
         if not (target_rate > 0.0 and start_rate > 0.0 and blend_time >= 0.0):
             raise ValueError(f"phase rates must be > 0 and blend_time >= 0, got start_rate="
-                             f"{start_rate!r}, target_rate={target_rate!r}, blend_time={blend_time!r}")
+                             f"{start_rate!r}, target_rate={target_rate!r}, "
+                             f"blend_time={blend_time!r}")
         self.t0, self.phi0 = float(start_time), float(start_phase)
         self.r0, self.r1 = float(start_rate), float(target_rate)
         self.th, self.blend = float(blend_time), blend

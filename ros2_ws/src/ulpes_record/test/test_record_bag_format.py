@@ -49,7 +49,8 @@ def msgs():
 def _interaction_values(k: int) -> dict:
     return {"header": {"stamp": stamp(k * 1e-3), "frame_id": f"f{k % 3}"},
             "assist_torque": [0.5 * k, -0.25 * k], "muscle_torque": [1.0 + k, 2.0],
-            "tremor_torque": [0.0, -k * 1e-3], "endpoint": {"x": 0.3 + k * 1e-4, "y": -0.1, "z": 0.0},
+            "tremor_torque": [0.0, -k * 1e-3],
+            "endpoint": {"x": 0.3 + k * 1e-4, "y": -0.1, "z": 0.0},
             "motor_torque": [3.0, -4.0 * k], "movement_capability": 1.0 / (k + 1),
             "command_accepted": k % 2 == 0}
 
@@ -223,7 +224,8 @@ def test_flat_decoder_equals_mcap_ros2_on_every_field(msgs):
     fast = compile_flat_decoder(STATE, definition)
     assert compile_flat_decoder(DIAG, message_definition(DIAG)) is None  # falls back
     from mcap.records import Schema
-    slow = DecoderFactory().decoder_for("cdr", Schema(id=1, name=STATE, encoding="ros2msg", data=definition.encode()))
+    slow = DecoderFactory().decoder_for(
+        "cdr", Schema(id=1, name=STATE, encoding="ros2msg", data=definition.encode()))
     data = msgs.cdr(STATE, header={"stamp": stamp(2.25), "frame_id": "abc"}, law="blf_smc",
                     reference_position=[0.1, -0.2], tracking_error=[1e-3, -2e-3],
                     funnel_lower=[0.5, 0.25], shifting=0.75, funnel_violation=[True, False],

@@ -161,7 +161,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
 
     node = ros_node(domain)
     # The recorder is not ready while the topics it waits for have no publisher.
-    _wait_for(lambda: node.count_subscribers(INTERACTION_TOPIC) > 0, 15, "discovery of the recorder")
+    _wait_for(lambda: node.count_subscribers(INTERACTION_TOPIC) > 0, 15,
+              "discovery of the recorder")
     time.sleep(0.3)
     assert node.count_publishers(READY) == 0
     pub_clock = node.create_publisher(type(_clock(0)), "/clock", _graph_qos())

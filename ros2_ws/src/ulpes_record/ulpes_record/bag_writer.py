@@ -36,7 +36,8 @@ ROS_DISTRO = "jazzy"
 # rmw's "infinite" duration as rosbag2 writes it into offered_qos_profiles.
 DURATION_INFINITE = {"sec": 9223372036, "nsec": 854775807}
 DEFAULT_CHUNK_SIZE = 1 << 20
-COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
 
 _PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                          "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"})

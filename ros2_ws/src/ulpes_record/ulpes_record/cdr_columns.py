@@ -172,7 +172,8 @@ def rows_to_columns(decoder: FlatDecoder, rows: list[list]) -> dict[str, np.ndar
             if kind in "fibs":
                 out[name] = np.array([], dtype=_dtype(kind))
         return out
-    for name, kind, values in zip(decoder.names, decoder.kinds, zip(*rows, strict=True), strict=True):
+    columns = zip(*rows, strict=True)  # every row has one value per name
+    for name, kind, values in zip(decoder.names, decoder.kinds, columns, strict=True):
         if kind == "i":
             out[name] = np.asarray(values)  # int64, or uint64 beyond its range
         elif kind in "fb":

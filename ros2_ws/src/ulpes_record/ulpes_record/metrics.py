@@ -1,9 +1,10 @@
 """The run summary, computed from a bag alone (no ROS, no other file): ``compute_metrics``.
 
 Per-joint values are lists ``[shoulder, elbow]``; endpoint values ``[x, y]``. A quantity whose
-topic is missing from the bag is ``None``. The result is JSON-serialisable and a function of the graph's messages only: two runs with the
-same seed give equal dicts (wall-clock facts such as the recorder's real-time factor are in
-``Bag.recording_info``, /rosout and discovery traffic are not counted).
+topic is missing from the bag is ``None``. The result is JSON-serialisable and a function of
+the graph's messages only: two runs with the same seed give equal dicts (wall-clock facts such
+as the recorder's real-time factor are in ``Bag.recording_info``, /rosout and discovery traffic
+are not counted).
 
 Definitions (stamps are the messages' header stamps, sim time):
 

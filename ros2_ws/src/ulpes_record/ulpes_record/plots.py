@@ -62,7 +62,8 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _new(rows: int, cols: int, height: float = 3.0, width: float = 11.0) -> tuple[Figure, np.ndarray]:
+def _new(rows: int, cols: int, height: float = 3.0,
+         width: float = 11.0) -> tuple[Figure, np.ndarray]:
     fig = Figure(figsize=(width, height * rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False))
     return fig, axes
@@ -165,7 +166,8 @@ def plot_motor_torque(run: RunData, path: Path) -> Path | None:
         if run.inner:
             a.plot(_t(run.inner), run.joint(run.inner, "torque_unsaturated", j), lw=0.8,
                    color="0.6", label="τ_c (before saturation)")
-        a.plot(_t(run.inter), run.joint(run.inter, "motor_torque", j), lw=1.0, label="τ_m (applied)")
+        a.plot(_t(run.inter), run.joint(run.inter, "motor_torque", j), lw=1.0,
+               label="τ_m (applied)")
         for sign in (1, -1):
             a.axhline(sign * run.limits[j], color="tab:red", lw=0.8, ls="--",
                       label="±μ_τ (limit)" if sign > 0 else None)

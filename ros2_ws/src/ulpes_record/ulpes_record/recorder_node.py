@@ -4,8 +4,9 @@ A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing
 :class:`~ulpes_record.bag_writer.BagWriter` (the file format):
 
 * subscribes with ``raw=True`` (exact wire bytes, no per-type code; rclpy's serialize_message
-  would add uninitialised padding that rosbags rejects) to the topics of parameter ``record.topics`` at
-  start, and every ``record.discovery_period`` (wall time) to any other topic that appeared;
+  would add uninitialised padding that rosbags rejects) to the topics of parameter
+  ``record.topics`` at start, and every ``record.discovery_period`` (wall time) to any other
+  topic that appeared;
 * requests reliable, keep-last 10000 (a 1 kHz lock-step graph loses nothing while the writer
   thread catches up) and transient-local (what the graph's publishers offer: a recorder that
   matches a publisher a little late still gets the first messages); a subscription whose
@@ -70,15 +71,16 @@ READY_TOPICS = tuple(name for name in graph.GRAPH_TOPICS if name != graph.ROSOUT
 PARAMETERS = (
     ParamSpec("bag.output_dir", "", "bag folder to create (must not hold a bag); empty: "
               "./ulpes_bag_<date>_<time>", ""),
-    ParamSpec("record.topics", list(DEFAULT_TOPICS), "topics subscribed at start, each '/name:pkg/msg/Type' "
-              "or '/name' (type taken from the graph once it publishes)", ""),
+    ParamSpec("record.topics", list(DEFAULT_TOPICS), "topics subscribed at start, each "
+              "'/name:pkg/msg/Type' or '/name' (type taken from the graph once it publishes)", ""),
     ParamSpec("record.discovery_period", 0.5, "wall-time period of the check for new topics "
               "(0: record only `record.topics`)", "s", 0.0, 60.0),
     ParamSpec("bag.chunk_size", 1 << 20, "MCAP chunk size; bounds what a SIGKILL can lose", "B",
               4096, 1 << 28),
     ParamSpec("bag.compression", "zstd", "MCAP chunk compression", "", choices=tuple(COMPRESSIONS)),
     ParamSpec("run.scenario_name", "", "scenario name stored in the bag", ""),
-    ParamSpec("run.scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)", ""),
+    ParamSpec("run.scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)",
+              ""),
     ParamSpec("run.info", "{}", "JSON object stored in the bag (law, seed, command line, ...)", ""),
     ParamSpec("ready.wait_for_topics", list(READY_TOPICS), "topics that must each have a "
               "publisher, every one of them matched by our subscription, before `ready.topic` is "
@@ -182,7 +184,8 @@ class Recorder(Node):
         try:
             wanted = [parse_topic_entry(e) for e in p["record.topics"]]
         except ValueError as exc:
-            fail(self, ParameterError("record.topics", list(p["record.topics"]), f"'/name[:pkg/msg/Type]' ({exc})"))
+            fail(self, ParameterError("record.topics", list(p["record.topics"]),
+                                      f"'/name[:pkg/msg/Type]' ({exc})"))
         scenario_text = None
         if p["run.scenario_file"]:
             try:
@@ -341,7 +344,8 @@ class Recorder(Node):
                                                              self._params["ready.topic"], qos)
         self._ready_publisher.publish(Empty())
         self._ready_timer.cancel()
-        self.get_logger().info(f"ready: every publisher of {len(self._params['ready.wait_for_topics'])} "
+        waited = len(self._params["ready.wait_for_topics"])
+        self.get_logger().info(f"ready: every publisher of {waited} "
                                f"topics matched; offering {self._params['ready.topic']}")
 
     # --- shutdown ----------------------------------------------------------------------------

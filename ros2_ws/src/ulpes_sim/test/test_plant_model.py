@@ -104,7 +104,8 @@ def test_coupled_swing_matches_closed_form_integration(plants):
     ref = closed_form_run(plant, commands)
     got = run_plant(plant, commands)
     assert np.linalg.norm(got[-1][1] - got[0][1]) > 0.05  # the patient really swung
-    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref, strict=True))
+    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max())
+              for a, b in zip(got, ref, strict=True))
     assert err < 1e-9
 
 
@@ -119,7 +120,8 @@ def test_swing_with_gravity_muscle_tremor_offset_com_matches_closed_form(plants)
     desired = ((0.6, 1.0), (0.5, -0.2))
     ref = closed_form_run(plant, commands, desired)
     got = run_plant(plant, commands, desired)
-    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max()) for a, b in zip(got, ref, strict=True))
+    err = max(max(np.abs(a[0] - b[0]).max(), np.abs(a[1] - b[1]).max())
+              for a, b in zip(got, ref, strict=True))
     assert err < 1e-9
 
 
@@ -422,7 +424,8 @@ def test_bad_parameters_raise_parameter_error_naming_the_parameter(params, name)
     with pytest.raises(ParameterError) as err:
         Plant(params)
     assert err.value.name == name
-    assert name in str(err.value) and ("allowed" in str(err.value) or "not declared" in str(err.value))
+    msg = str(err.value)
+    assert name in msg and ("allowed" in msg or "not declared" in msg)
 
 
 def test_bad_seed_raises_parameter_error():
