@@ -32,6 +32,7 @@ ROS = ("rclpy", "rcl_interfaces", "ulpes_msgs")
 
 
 def _imports(path: Path) -> set[str]:
+    """Top-level names of the absolute imports in ``path`` (also those inside functions)."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):

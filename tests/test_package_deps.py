@@ -7,12 +7,13 @@ need ``exec_depend`` (or ``depend``); modules imported only by its ``test/`` fol
 """
 from __future__ import annotations
 
-import ast
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+
+from test_architecture import _imports
 
 SRC = Path(__file__).resolve().parent.parent / "ros2_ws" / "src"
 
@@ -50,14 +51,7 @@ def _declared(package_dir: Path) -> tuple[set[str], set[str]]:
 
 def _imported_modules(files: list[Path]) -> set[str]:
     """Top-level names of the absolute imports in ``files`` (also those inside functions)."""
-    names = set()
-    for f in files:
-        for node in ast.walk(ast.parse(f.read_text(), str(f))):
-            if isinstance(node, ast.Import):
-                names.update(a.name.split(".")[0] for a in node.names)
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
-    return names
+    return set().union(*(_imports(f) for f in files))
 
 
 def _is_ros_package(name: str) -> bool:

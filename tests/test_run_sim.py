@@ -44,27 +44,33 @@ def _graph_processes(out: Path) -> list[int]:
     return pids
 
 
+def _register_schema_types(store, type_name: str, schema: str) -> None:
+    """Register ``type_name`` and its nested types from a ros2msg schema text (rosbag2 layout)."""
+    from rosbags.typesys import get_types_from_msg
+
+    parts = schema.split("=" * 80 + "\n")
+    types = dict(get_types_from_msg(parts[0], type_name))
+    for part in parts[1:]:
+        header, _, body = part.partition("\n")
+        name = header.replace("MSG: ", "").strip()
+        if "/msg/" not in name:
+            name = name.replace("/", "/msg/")
+        types.update(get_types_from_msg(body, name))
+    store.register(types)
+
+
 def _read_with_rosbags(bag: Path):
     """Decode every message with rosbags (not our code); returns {topic: [(log_ns, msg)]}."""
     from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     out = {}
     with Reader(bag) as reader:
         for conn in reader.connections:
             # the bag's own schema text carries every definition rosbags needs
-            types = {}
             text = conn.msgdef.data if hasattr(conn.msgdef, "data") else conn.msgdef
-            parts = text.split("=" * 80 + "\n")
-            types.update(get_types_from_msg(parts[0], conn.msgtype))
-            for part in parts[1:]:
-                header, _, body = part.partition("\n")
-                name = header.replace("MSG: ", "").strip()
-                if "/msg/" not in name:
-                    name = name.replace("/", "/msg/")
-                types.update(get_types_from_msg(body, name))
-            store.register(types)
+            _register_schema_types(store, conn.msgtype, text)
         for conn, t, raw in reader.messages():
             out.setdefault(conn.topic, []).append((t, store.deserialize_cdr(raw, conn.msgtype)))
     return out

@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from conftest import REPO
-from test_run_sim import _read_with_rosbags, _run_sim
+from test_run_sim import _read_with_rosbags, _register_schema_types, _run_sim
 
 pytestmark = pytest.mark.integration
 
@@ -125,21 +125,6 @@ def test_animate_writes_a_gif_with_one_frame_per_25th_of_a_second(two_second_run
         assert r.returncode != 0 and "ffmpeg" in r.stderr and not (tmp_path / "run.mp4").exists()
 
 
-def _rosbags_store_from_schema(store, type_name: str, schema: str) -> None:
-    """Register ``type_name`` and its nested types from a ros2msg schema text (rosbag2 layout)."""
-    from rosbags.typesys import get_types_from_msg
-
-    parts = schema.split("=" * 80 + "\n")
-    types = dict(get_types_from_msg(parts[0], type_name))
-    for part in parts[1:]:
-        header, _, body = part.partition("\n")
-        name = header.replace("MSG: ", "").strip()
-        if "/msg/" not in name:
-            name = name.replace("/", "/msg/")
-        types.update(get_types_from_msg(body, name))
-    store.register(types)
-
-
 @pytest.mark.parametrize("recorded", [True, False], ids=["from-the-recorder", "live-node"])
 def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     """run_sim --live: a headless client gets the server info, every channel with its ros2msg
@@ -209,8 +194,8 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     store = get_typestore(Stores.ROS2_JAZZY)
     for topic in wanted:
         if channels[topic]["schemaName"].startswith("ulpes_msgs"):
-            _rosbags_store_from_schema(store, channels[topic]["schemaName"],
-                                       channels[topic]["schema"])
+            _register_schema_types(store, channels[topic]["schemaName"],
+                                   channels[topic]["schema"])
     # data frames decode with the advertised schemas; log times are sim time (the run is 6 s)
     for log_time, payload in frames["/ulpes/plant/interaction"]:
         m = store.deserialize_cdr(payload, "ulpes_msgs/msg/Interaction")

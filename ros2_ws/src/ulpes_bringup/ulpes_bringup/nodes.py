@@ -56,13 +56,14 @@ def node_command(name: str, params_file: str | Path | None = None,
     extra = list(ros_args)
     if extra and extra[0] == "--ros-args":
         extra = extra[1:]
-    extra = qualify_overrides(name, extra)
-    if params_file or extra:
-        args.append("--ros-args")
-        if params_file:
-            args += ["--params-file", str(params_file)]
-        args += extra
-    return args
+    return args + _ros_args(params_file, qualify_overrides(name, extra))
+
+
+def _ros_args(params_file: str | Path | None, extra: list[str]) -> list[str]:
+    """``--ros-args [--params-file F] EXTRA...``, or nothing when there is neither."""
+    if not (params_file or extra):
+        return []
+    return ["--ros-args", *(["--params-file", str(params_file)] if params_file else []), *extra]
 
 
 #: run_sim's --composition choices. one-process: plant, outer and inner loop in one process on
@@ -86,13 +87,7 @@ def graph_command(nodes, params_file: str | Path | None = None,
                   ros_args: list[str] = ()) -> list[str]:
     """argv that runs ``nodes`` in one process (ulpes_bringup.composition)."""
     args = [sys.executable, "-m", "ulpes_bringup.composition", "--nodes", ",".join(nodes)]
-    extra = [a for a in ros_args if a != "--ros-args"]
-    if params_file or extra:
-        args.append("--ros-args")
-        if params_file:
-            args += ["--params-file", str(params_file)]
-        args += extra
-    return args
+    return args + _ros_args(params_file, [a for a in ros_args if a != "--ros-args"])
 
 
 def process_plan(composition: str, params_file, record: bool,
