@@ -23,22 +23,36 @@ a time earlier than the previous one (simulation restarted) resets the controlle
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ulpes_common.paramspec import ParamSpec, validate
-
 from ulpes_control.admittance import ADMITTANCE_PARAMS, AdmittanceFilter
 from ulpes_control.funnels import FUNNEL_PARAMS, SHIFTING_PARAMS
-from ulpes_control.laws import (LawContext, LawInputs, all_law_params, available_laws, law_class,
-                                load_laws)
-from ulpes_control.tde import (ALPHA_SPEC, AUXILIARY_PARAMS, TDE_DELAY_SPEC, TORQUE_LIMIT_SPEC,
-                               AuxiliarySystem, TimeDelayEstimator, saturate)
+from ulpes_control.laws import (
+    LawContext,
+    LawInputs,
+    all_law_params,
+    available_laws,
+    law_class,
+    load_laws,
+)
+from ulpes_control.tde import (
+    ALPHA_SPEC,
+    AUXILIARY_PARAMS,
+    TDE_DELAY_SPEC,
+    TORQUE_LIMIT_SPEC,
+    AuxiliarySystem,
+    TimeDelayEstimator,
+    saturate,
+)
 
 JOINTS = 2
 
 
 def law_spec() -> ParamSpec:
+    """The ``law`` parameter; its choices are the laws registered when it is called."""
     return ParamSpec("law", "uptac", "inner-loop control law (registered name): uptac (3.45), "
                      "tde_smc (4.1), blf_smc (4.2), ipd (4.3), or a user's law", "",
                      choices=available_laws())
@@ -138,9 +152,9 @@ class InnerLoopController:
         """Replace non-finite input values by the previous sample's (0 before the first), so a
         bad message cannot poison the filter, TDE or law states with NaN."""
         repaired = []
-        for new, old in zip(measured, self._last_measured):
+        for new, old in zip(measured, self._last_measured, strict=True):
             pair = []
-            for v, v_old in zip(new, old):
+            for v, v_old in zip(new, old, strict=True):
                 if not math.isfinite(v):
                     v = v_old
                     self.repaired_samples += 1

@@ -1,4 +1,4 @@
-"""Desired rehabilitation trajectory P_d (Eq. 3.1 and the Case-3 curve) and θ_d, θ̇_d, θ̈_d (no rclpy).
+"""Desired rehabilitation trajectory P_d (Eq. 3.1, the Case-3 curve) and θ_d, θ̇_d, θ̈_d (no rclpy).
 
 A path is a closed curve parametrised by the *phase* φ, measured in revolutions: one revolution
 (φ from 0 to 1) is one rehabilitation cycle (Sect. 3.1). Paths return P(φ), dP/dφ and d²P/dφ²
@@ -32,8 +32,8 @@ Scalar ``math`` is used on purpose: this runs every 1 ms step and 2-element nump
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Dict, Tuple
 
 import numpy as np
 
@@ -42,7 +42,7 @@ from ulpes_common import kinematics as kin
 TWO_PI = 2.0 * math.pi
 
 # (x, y, dx/dφ, dy/dφ, d²x/dφ², d²y/dφ²), m per revolution^n
-PathPoint = Tuple[float, float, float, float, float, float]
+PathPoint = tuple[float, float, float, float, float, float]
 
 
 class CirclePath:
@@ -56,6 +56,7 @@ class CirclePath:
         self.r = float(radius)
 
     def evaluate(self, phase: float) -> PathPoint:
+        """(x, y) of (3.1) at phase φ and its first two φ-derivatives (m per revolution^n)."""
         a = TWO_PI * phase
         c, s = math.cos(a), math.sin(a)
         r, w = self.r, TWO_PI
@@ -78,6 +79,7 @@ class Case3CurvePath:
         self.a = float(radius)
 
     def evaluate(self, phase: float) -> PathPoint:
+        """(x, y) of the Sect. 4.3 curve at phase φ and its first two φ-derivatives."""
         u = TWO_PI * phase
         s1, c1 = math.sin(u), math.cos(u)
         s2, c2 = math.sin(2.0 * u), math.cos(2.0 * u)
@@ -95,7 +97,7 @@ class Case3CurvePath:
         return (x, y, dx, dy, ddx, ddy)
 
 
-PATHS: Dict[str, Callable[..., object]] = {
+PATHS: dict[str, Callable[..., object]] = {
     CirclePath.name: CirclePath,
     Case3CurvePath.name: Case3CurvePath,
 }
@@ -126,7 +128,7 @@ def make_path(name: str, centre=(0.35, 0.0), radius: float = 0.15):
 BLENDS = ("cubic", "quintic")
 
 
-def _blend(kind: str, u: float) -> Tuple[float, float, float]:
+def _blend(kind: str, u: float) -> tuple[float, float, float]:
     if kind == "cubic":
         return (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u), u * u * u * (1.0 - 0.5 * u))
     u2 = u * u
@@ -150,12 +152,13 @@ class PhaseSchedule:
             raise ValueError(f"unknown blend {blend!r}: one of {', '.join(BLENDS)}")
         if not (target_rate > 0.0 and start_rate > 0.0 and blend_time >= 0.0):
             raise ValueError(f"phase rates must be > 0 and blend_time >= 0, got start_rate="
-                             f"{start_rate!r}, target_rate={target_rate!r}, blend_time={blend_time!r}")
+                             f"{start_rate!r}, target_rate={target_rate!r}, "
+                             f"blend_time={blend_time!r}")
         self.t0, self.phi0 = float(start_time), float(start_phase)
         self.r0, self.r1 = float(start_rate), float(target_rate)
         self.th, self.blend = float(blend_time), blend
 
-    def evaluate(self, t: float) -> Tuple[float, float, float]:
+    def evaluate(self, t: float) -> tuple[float, float, float]:
         """(φ, φ̇, φ̈) at time t ≥ t₀ (times before t₀ are treated as t₀)."""
         dt = t - self.t0
         if dt < 0.0:
@@ -177,12 +180,12 @@ class PhaseSchedule:
 class DesiredState:
     """P_d, Ṗ_d, P̈_d (m, m/s, m/s²) and θ_d, θ̇_d, θ̈_d (rad, rad/s, rad/s²), [shoulder, elbow]."""
 
-    endpoint: Tuple[float, float]
-    endpoint_velocity: Tuple[float, float]
-    endpoint_acceleration: Tuple[float, float]
-    position: Tuple[float, float]
-    velocity: Tuple[float, float]
-    acceleration: Tuple[float, float]
+    endpoint: tuple[float, float]
+    endpoint_velocity: tuple[float, float]
+    endpoint_acceleration: tuple[float, float]
+    position: tuple[float, float]
+    velocity: tuple[float, float]
+    acceleration: tuple[float, float]
 
 
 def path_polyline(path, samples: int = 240) -> list[tuple[float, float]]:

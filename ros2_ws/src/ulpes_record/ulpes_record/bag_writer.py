@@ -20,8 +20,8 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -36,7 +36,8 @@ ROS_DISTRO = "jazzy"
 # rmw's "infinite" duration as rosbag2 writes it into offered_qos_profiles.
 DURATION_INFINITE = {"sec": 9223372036, "nsec": 854775807}
 DEFAULT_CHUNK_SIZE = 1 << 20
-COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
 
 _PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                          "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"})
@@ -311,7 +312,7 @@ class BagWriter:
         self._file.close()
         self.refresh_metadata()
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:

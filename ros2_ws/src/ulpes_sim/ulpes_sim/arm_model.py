@@ -90,13 +90,15 @@ class ArmParams:
 
     @property
     def lengths(self) -> tuple[float, float]:
+        """(l_1, l_2): upper-arm and forearm lengths, m."""
         return self.upper.length, self.fore.length
 
     @property
     def masses(self) -> tuple[float, float]:
+        """(m_1, m_2): upper-arm and forearm masses, kg."""
         return self.upper.mass, self.fore.mass
 
-    def with_mass_factors(self, factors) -> "ArmParams":
+    def with_mass_factors(self, factors) -> ArmParams:
         """Masses scaled by ``factors`` (upper, fore), COM inertias scaled by the same factor
         (Table 4's uncertainty: a denser or lighter link of the same shape)."""
         f1, f2 = float(factors[0]), float(factors[1])
