@@ -93,7 +93,6 @@ def test_markdown_links_stay_inside_the_repository(path):
     assert not bad, f"{path.relative_to(REPO)} links outside the repository: {bad}"
 
 
-@pytest.mark.skip(reason="TEMPORARY (lead): docs/results/ is regenerated after the merges")
 @pytest.mark.parametrize("path", MARKDOWN, ids=lambda p: str(p.relative_to(REPO)))
 def test_markdown_link_targets_and_anchors_exist(path):
     bad = []
