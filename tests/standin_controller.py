@@ -32,10 +32,11 @@ class StandIn(Node):
             self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient, 10)
             self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, 10)
         else:
-            qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
-            self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo, sub_qos)
+            qos = topics.graph_qos()
+            self.create_subscription(JointState, topics.EXO_JOINT_STATES, self.on_exo,
+                                     topics.subscription_qos(topic=topics.EXO_JOINT_STATES))
             self.create_subscription(JointState, topics.PATIENT_JOINT_STATES, self.on_patient,
-                                     sub_qos)
+                                     topics.subscription_qos(topic=topics.PATIENT_JOINT_STATES))
             self.pub = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
         self.faults, self.kp, self.kd, self.target = faults, kp, kd, target
         self.exo, self.patient = [], []

@@ -68,19 +68,31 @@ def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def subscription_qos(depth: int = GRAPH_HISTORY_DEPTH):
-    """QoS of every per-step *subscription*: reliable, **volatile**, keep-last ``depth``.
+#: Topics only the plant publishes: the graph's readers of them are transient-local.
+PLANT_STATE_TOPICS = frozenset((EXO_JOINT_STATES, PATIENT_JOINT_STATES, INTERACTION))
+
+
+def subscription_qos(depth: int = GRAPH_HISTORY_DEPTH, topic: str | None = None):
+    """QoS of a per-step *subscription* of the graph's nodes: reliable, keep-last ``depth``;
+    **volatile**, except on the plant's state topics (:data:`PLANT_STATE_TOPICS`).
 
     A volatile reader matches volatile and transient-local writers alike, so a client written
-    like the rclpy tutorials (``create_publisher(T, topic, 10)``: reliable, volatile) is heard;
-    a transient-local reader would not match it. Volatile readers get only what is published
-    after the match, so the graph's nodes publish a topic's first message only once their
-    writer matched every reader of it (see ``unmatched_readers``)."""
+    like the rclpy tutorials (``create_publisher(T, topic, 10)``: reliable, volatile) is heard on
+    the topics a user's own controller or outer loop publishes (torque command, assist
+    reference); a transient-local reader would not match it. Volatile readers get only what is
+    published after the match, so the graph's nodes publish a topic's first message only once
+    their writer matched every reader of it (see ``unmatched_readers``).
+
+    The state topics are published by the plant alone, always transient-local, so their readers
+    are transient-local: a reader whose discovery reaches the plant late still gets step 0 from
+    the writer's history. The writer-side gate alone lost step 0 when a controller's writer was
+    discovered before its readers (seen under load in CI)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+    durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic in PLANT_STATE_TOPICS
+                  else DurabilityPolicy.VOLATILE)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 def unmatched_readers(node, writers) -> list[str]:

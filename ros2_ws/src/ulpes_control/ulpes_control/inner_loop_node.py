@@ -56,7 +56,7 @@ class InnerLoopNode(Node):
             fail(self, exc)
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._started = False
-        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
+        qos = topics.graph_qos()
         pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("exo", "patient", "reference"))
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
@@ -66,7 +66,8 @@ class InnerLoopNode(Node):
                 ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
                 ("reference", AssistReference, topics.ASSIST_REFERENCE, wire.assist_reference)):
             subs[name] = sub(self, msg_type, topic, wire.raw_callback(
-                self, topic, decode, lambda m, name=name: self._on_input(name, m)), sub_qos,
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)),
+                topics.subscription_qos(topic=topic),
                 raw=True)
         self._sub_reference = subs["reference"]
         # Writers after readers: whoever sees our command writer has our readers too.

@@ -36,7 +36,7 @@ class OuterLoopNode(Node):
             self.controller = OuterLoopController({s.name: p[s.name] for s in OUTER_LOOP_PARAMS})
         except ValueError as exc:
             fail(self, exc)
-        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
+        qos = topics.graph_qos()
         pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("patient", "interaction"))
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
@@ -44,7 +44,8 @@ class OuterLoopNode(Node):
                 ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
                 ("interaction", Interaction, topics.INTERACTION, wire.interaction)):
             sub(self, msg_type, topic, wire.raw_callback(
-                self, topic, decode, lambda m, name=name: self._on_input(name, m)), sub_qos,
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)),
+                topics.subscription_qos(topic=topic),
                 raw=True)
         # Writers after readers: whoever sees our reference writer has our readers too.
         self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
