@@ -10,6 +10,7 @@
   <exec_depend>ulpes_bringup</exec_depend>
   <exec_depend>ulpes_common</exec_depend>
   <exec_depend>ulpes_sim</exec_depend>
+  <exec_depend>ulpes_control</exec_depend>
   <exec_depend>ulpes_record</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -54,3 +54,29 @@ class CachedCount:
     def refresh(self) -> int:
         self._at = -float("inf")
         return self()
+
+
+class CommandDelay:
+    """A loop delay of ``steps`` plant steps (the plant's ``command.delay_steps``, d ≥ 0).
+
+    ``push(command)`` takes the command answering step k (None = the safe command, also for a
+    rejected one) and returns the one to apply over step k: the command that answered step
+    k − d, or None (safe command) for the first d steps. d = 0 returns its argument itself, so
+    an undelayed plant is unchanged bit for bit."""
+
+    def __init__(self, steps: int):
+        steps = int(steps)
+        if steps < 0:
+            raise ValueError(f"delay steps must be >= 0, got {steps}")
+        self.steps = steps
+        # A ring of d slots: the slot of step k holds the command of step k − d until it is read.
+        self._ring: list[Any] = [None] * steps
+        self._i = 0
+
+    def push(self, command: Any) -> Any:
+        if not self.steps:
+            return command
+        i = self._i
+        out, self._ring[i] = self._ring[i], command
+        self._i = i + 1 if i + 1 < self.steps else 0
+        return out

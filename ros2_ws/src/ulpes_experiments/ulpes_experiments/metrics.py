@@ -216,19 +216,39 @@ def analyse_bag(bag_path, before: float, after: float) -> dict:
 
 
 # ----- TDE margin ---------------------------------------------------------------------------------
-def tde_margin(jr: float, alpha: float, samples: int = 180) -> float:
-    """max eig(M_e⁻¹) / 2α over the poses of the Case-1 circle (centre (0.35, 0), radius 0.15):
-    TDE (3.7)–(3.8) is stable only if this is < 1 (docs/errata.md#n1). Default exo link
-    parameters, J_r on both joints."""
+def tde_margin(jr: float, alpha: float, samples: int = 180, path="circle",
+               centre=(0.35, 0.0), radius: float = 0.15,
+               mass_factors=(1.0, 1.0)) -> float:
+    """max eig(M_e⁻¹) / 2α over ``samples`` poses of a path of the outer loop
+    (``ulpes_control.trajectory``: a registered name, e.g. ``"circle"`` = Case 1 or
+    ``"case3_curve"`` = the Case-3 figure-eight, with its centre and size; or an object with
+    ``evaluate(phase)``): TDE (3.7)–(3.8) is stable only if this is < 1 (docs/errata.md#n1).
+    Default exo link parameters with the masses (and COM inertias, as Table 4 scales them)
+    times ``mass_factors`` (upper arm, forearm), J_r on both joints."""
     from ulpes_common.kinematics import ik_angles
+    from ulpes_control.trajectory import make_path
     from ulpes_sim import arm_model
 
-    exo = arm_model.make_arm(arm_model.table_masses("exo"), arm_model.DEFAULT_LENGTHS_M,
-                             (0.5, 0.5), arm_model.table_inertias("exo"), (jr, jr))
+    if isinstance(path, str):
+        path = make_path(path, centre, radius)
+    f1, f2 = (float(f) for f in mass_factors)
+    m1, m2 = arm_model.table_masses("exo")
+    i1, i2 = arm_model.table_inertias("exo")
+    exo = arm_model.make_arm((m1 * f1, m2 * f2), arm_model.DEFAULT_LENGTHS_M, (0.5, 0.5),
+                             (i1 * f1, i2 * f2), (jr, jr))
     worst = 0.0
     for k in range(samples):
-        a = 2 * math.pi * k / samples
-        t1, t2 = ik_angles(0.35 + 0.15 * math.cos(a), 0.15 * math.sin(a), *exo.lengths, 1)
+        x, y = path.evaluate(k / samples)[:2]
+        t1, t2 = ik_angles(x, y, *exo.lengths, 1)
         m = np.array(arm_model.mass_matrix(exo, (t1, t2)), dtype=float)
         worst = max(worst, float(np.max(np.linalg.eigvalsh(np.linalg.inv(m)))))
     return worst / (2.0 * alpha)
+
+
+def tde_margin_range(jr: float, alpha: float, spread: float, **kw) -> tuple[float, float]:
+    """(min, max) of :func:`tde_margin` over Table 4's mass draws m·(1 + spread·(U − 0.5)) of
+    the two exo links: the margin grows as the links get lighter, so the extremes are at the
+    corners (1 ± spread/2) of the draw."""
+    lo, hi = 1.0 - spread / 2.0, 1.0 + spread / 2.0
+    vals = [tde_margin(jr, alpha, mass_factors=(a, b), **kw) for a in (lo, hi) for b in (lo, hi)]
+    return min(vals), max(vals)

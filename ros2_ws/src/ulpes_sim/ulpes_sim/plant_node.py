@@ -11,6 +11,12 @@ for the pending step is rejected, counted, and the safe command used; one whose 
 pending step is rejected and counted. Real-time mode steps on a wall-clock timer with the latest
 command instead of waiting.
 
+Loop delay ``command.delay_steps`` = d (default 0): the command answering step k (or the safe
+command that replaced a missing or rejected one) enters a delay line, and over step k the plant
+applies the one that answered step k − d; the first d steps apply the safe command. Lock-step
+still waits for step k's command, so a delayed run is as reproducible as any; real-time mode
+puts its latest command through the same line (d paced steps on top of its own latency).
+
 Joint-state ``effort`` at stamp t_k is the torque applied over [t_{k-1}, t_k] (motor torque τ_m
 for the exoskeleton, muscle torque τ_p for the patient): what the time-delay estimator needs.
 """
@@ -26,7 +32,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from ulpes_common import topics
-from ulpes_common.lockstep import CachedCount
+from ulpes_common.lockstep import CachedCount, CommandDelay
 from ulpes_common.node_runtime import main_for, request_shutdown
 from ulpes_common.outcome import EXIT_DEADLINE, EXIT_DIVERGED, EXIT_FAILED, report
 from ulpes_common.paramspec import ParamSpec
@@ -42,6 +48,9 @@ NODE_PARAMS = (
     ParamSpec("duration", 40.0, "sim time after which the run ends (0 = never)", "s", low=0.0),
     ParamSpec("command.timeout", 2.0, "wall time to wait for a step's command before applying "
               "the safe command (lock-step)", "s", low=0.0, low_open=True),
+    ParamSpec("command.delay_steps", 0, "loop delay d: over step k the plant applies the command "
+              "that answered step k - d (the first d steps: the safe command); lock-step still "
+              "waits for step k's command", "steps", low=0, high=10000),
     ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe "
               "command, or stop the run", choices=("continue", "stop")),
     ParamSpec("command.reject_above", 1e6, "a command with an effort magnitude above this is "
@@ -62,7 +71,8 @@ NODE_PARAMS = (
 
 #: Old names of renamed parameters -> their names now (refused with that hint).
 RENAMED_PARAMS = {"command_timeout": "command.timeout", "on_timeout": "command.on_timeout",
-                  "diagnostics_period": "diagnostics.period"}
+                  "diagnostics_period": "diagnostics.period",
+                  "command_delay_steps": "command.delay_steps"}
 
 _WATCHDOG_PERIOD = 0.01  # s wall: resolution of deadline-miss detection and start-up polling
 
@@ -73,6 +83,7 @@ class PlantNode(Node):
         p = declare_parameters(self, NODE_PARAMS + PLANT_PARAMS)
         refuse_undeclared(self, RENAMED_PARAMS)
         self._reject_above = p["command.reject_above"]
+        self._delay = CommandDelay(p["command.delay_steps"])
         self.executor_kind = p["executor"]
         self._mode, self._timeout, self._stop_on_miss = (p["mode"], p["command.timeout"],
                                                          p["command.on_timeout"] == "stop")
@@ -138,7 +149,9 @@ class PlantNode(Node):
             self._pacer = self.create_timer(self.plant.dt, self._on_pace, clock=steady)
         self.get_logger().info(
             f"plant ready: {self._mode}, dt = {self.plant.dt * 1e3:g} ms, duration = "
-            f"{p['duration']:g} s; waiting for publishers on {self._startup_topics}")
+            f"{p['duration']:g} s"
+            + (f", command delay {self._delay.steps} steps" if self._delay.steps else "")
+            + f"; waiting for publishers on {self._startup_topics}")
 
     # ----- time and state -------------------------------------------------------------------
     def _stamp_ns(self) -> int:
@@ -164,7 +177,9 @@ class PlantNode(Node):
         self._deadline = time.monotonic() + self._timeout
 
     def _advance(self, command) -> None:
-        """Apply ``command`` (None = safe command) and the pending reference; integrate one Δ."""
+        """Apply the command of step k − d (``command`` answers step k, None = safe command; d =
+        ``command.delay_steps``) and the pending reference; integrate one Δ."""
+        command = self._delay.push(command)
         ref = self._reference
         desired_pos = tuple(ref.position) if ref is not None else None
         desired_vel = tuple(ref.velocity) if ref is not None else None
