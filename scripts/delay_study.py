@@ -5,8 +5,9 @@
                                    [--scenario case1] [--seeds 1] [--out results/loop_delay]
                                    [--ray-address ADDR] [--serial] [--reuse]
 
-A thin front end: the study is ``ulpes_experiments.delay_study`` (ros2_ws/src/ulpes_experiments), its
-runs are Ray tasks (a local instance, or the cluster of --ray-address / $RAY_ADDRESS).
+A thin front end: the study is ``ulpes_experiments.delay_study``
+(ros2_ws/src/ulpes_experiments), its runs are Ray tasks (a local instance, or the cluster of
+--ray-address / $RAY_ADDRESS).
 ``--help`` lists every option.
 """
 import sys

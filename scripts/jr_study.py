@@ -5,8 +5,9 @@
                                 [--laws uptac,tde_smc,blf_smc] [--seeds 4] [--duration 40]
                                 [--out results/jr_case3] [--ray-address ADDR] [--serial] [--reuse]
 
-A thin front end: the study is ``ulpes_experiments.jr_study`` (ros2_ws/src/ulpes_experiments), its
-runs are Ray tasks (a local instance, or the cluster of --ray-address / $RAY_ADDRESS).
+A thin front end: the study is ``ulpes_experiments.jr_study``
+(ros2_ws/src/ulpes_experiments), its runs are Ray tasks (a local instance, or the cluster of
+--ray-address / $RAY_ADDRESS).
 ``--help`` lists every option.
 """
 import sys

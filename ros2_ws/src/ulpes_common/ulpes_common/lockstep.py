@@ -7,7 +7,8 @@ result never depends on arrival order or machine load.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 class StampInbox:

@@ -42,9 +42,10 @@ def test_written_variant_is_a_valid_plant_parameter_set(tmp_path, scenarios_dir)
 
 def test_every_study_parameter_names_a_parameter_of_the_scenarios(scenarios_dir):
     # the names table is the one place parameter names live: each role must exist in case1 or
-    # be one the studies add (exo offset, hand-over switch are node defaults not in case1)
+    # be one the studies add (exo offset, hand-over switch,
+    # loop delay are node defaults not in case1)
     case1 = load_scenario("case1", scenarios_dir)
-    optional = {"exo_offset", "handover"}
+    optional = {"exo_offset", "handover", "command_delay"}
     for role, (node, name) in names.PARAMETERS.items():
         if role not in optional:
             assert names.value(case1, role) is not None, (role, node, name)

@@ -9,8 +9,6 @@ arrays; the ``*_bag`` functions read a bag with ulpes_record's ROS-free reader).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 INNER, INTER, REF, CYCLE = ("/ulpes/inner/state", "/ulpes/plant/interaction",

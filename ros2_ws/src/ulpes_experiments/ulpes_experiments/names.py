@@ -11,8 +11,8 @@ from typing import Any
 
 PARAMETERS: dict[str, tuple[str, str]] = {
     "exo_armature": ("plant", "exo.armature"),            # J_r [kg·m²], per joint
-    "exo_offset": ("plant", "initial.exo_offset"),
-    "command_delay": ("plant", "command.delay_steps"),    # loop delay d [plant steps]        # θ_e(0) − θ_p(0) [rad], per joint
+    "exo_offset": ("plant", "initial.exo_offset"),        # θ_e(0) − θ_p(0) [rad], per joint
+    "command_delay": ("plant", "command.delay_steps"),    # loop delay d [plant steps]
     "tde_alpha": ("inner_loop", "tde.alpha"),             # TDE input gain α
     "uptac_epsilon": ("inner_loop", "uptac.epsilon"),     # UPTAC ε
     "settling_time": ("inner_loop", "funnel.predefined_time"),  # T_d [s]
