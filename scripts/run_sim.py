@@ -8,11 +8,13 @@
 The parameters (scenario, overlays, --set, defaults) are checked against every node's declared
 schema before anything starts: every error is listed with file, line and key (exit status 2).
 
-Starts the recorder, outer-loop, inner-loop and plant nodes as separate processes on a private
-ROS_DOMAIN_ID with localhost-only discovery, shows progress (sim time, real-time factor), stops
-when the scenario's duration is reached and shuts every node down. Ctrl-C or a node that dies
-stops the whole graph (a dead node is reported with its own message and last log lines; exit
-status 1; 3 when the plant's divergence guard stopped the run). Writes
+Starts the recorder, outer-loop, inner-loop and plant nodes on a private ROS_DOMAIN_ID with
+localhost-only discovery — as nodes of one process on one executor (``--composition
+one-process``, the default) or as one process per node (``--composition per-node``) — shows
+progress (sim time, real-time factor), stops when the scenario's duration is reached and shuts
+every node down. Ctrl-C or a node that dies or raises stops the whole graph (the node is named
+with its own message and last log lines; exit status 1; 3 when the plant's divergence guard
+stopped the run). Writes
 into the run folder: ``params.yaml`` (the effective parameters), ``bag/`` (rosbag2-style MCAP),
 ``logs/<node>.log``, ``summary.json`` and ``plots/*.png``.
 """

@@ -14,7 +14,14 @@ import time
 from pathlib import Path
 
 from ulpes_bringup import domains
-from ulpes_bringup.nodes import NODE_ORDER, node_command
+from ulpes_bringup.nodes import (
+    COMPOSITIONS,
+    DEFAULT_COMPOSITION,
+    GRAPH_PROCESS,
+    RECORDER_IN_GRAPH,
+    node_command,
+    process_plan,
+)
 from ulpes_bringup.processes import NodeProcess, stop_all
 
 
@@ -108,6 +115,13 @@ def parse_args(argv=None):
     ap.add_argument("--domain-wait", type=float, default=300.0, metavar="S",
                     help="wall seconds to wait for a free ID when all are in use (default 300)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--composition", choices=COMPOSITIONS, default=DEFAULT_COMPOSITION,
+                    help="one-process: plant, outer and inner loop as nodes of one process on "
+                         "one executor (the recorder too), several times faster; per-node: "
+                         "every node its own process (what you get starting the nodes by hand). "
+                         "Same topics, QoS, parameters and, for the same seed, the same bag. "
+                         f"Default: {DEFAULT_COMPOSITION} (the fastest, for runs and studies); "
+                         "per-node to run a node elsewhere or to watch one node's process")
     ap.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                     help="stream the graph to the Foxglove app while it runs (Foxglove "
                          "WebSocket server on ws://localhost:PORT, default 8765)")
@@ -166,16 +180,23 @@ def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> Non
         rec["live.port"] = args.live  # the live view served by the recorder (live_node)
 
 
-def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str]:
-    """(status, reason) of a node that stopped: its exit code, and the message it reported."""
+def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
+    """(node, status, reason) of a process that stopped: its exit code, and the message its node
+    reported. The one-process graph's nodes report under their own names: the first report
+    (the root cause) names the node."""
     from ulpes_common.outcome import EXIT_DIVERGED, describe_exit, read_outcome
 
     code = node.poll()
     reported = read_outcome(log_dir, name) or {}
+    if name == GRAPH_PROCESS and not reported:
+        found = sorted(log_dir.glob("*.outcome.json"), key=lambda f: f.stat().st_mtime)
+        if found:
+            reported = read_outcome(log_dir, found[0].name[:-len(".outcome.json")]) or {}
+            name = reported.get("node", name)
     reason = reported.get("message") or f"exited: {describe_exit(code)}"
     if code == EXIT_DIVERGED:
-        return "diverged", reason
-    return "failed", reason
+        return name, "diverged", reason
+    return name, "failed", reason
 
 
 def main(argv=None, repo: Path | None = None) -> int:
@@ -258,13 +279,12 @@ def main(argv=None, repo: Path | None = None) -> int:
         itself (duration reached)."""
         for name, p in nodes.items():
             code = p.poll()
-            if code is None or (name == "plant" and code == 0):
+            if code is None or (name in ("plant", GRAPH_PROCESS) and code == 0):
                 continue
             return name, code
         return None
 
     try:
-        order = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
         if args.live is not None and args.no_record:  # not waited for: nothing depends on it
             nodes["live"] = NodeProcess("live", node_command("live", params_file,
                                                              ["-p", f"live.port:={args.live}"]),
@@ -272,8 +292,9 @@ def main(argv=None, repo: Path | None = None) -> int:
         if args.live is not None:
             print(f"run_sim: live view on ws://localhost:{args.live} (Foxglove: Open connection"
                   " → Foxglove WebSocket; layout docs/foxglove/ulpes.json)", flush=True)
-        for name in order:
-            nodes[name] = NodeProcess(name, node_command(name, params_file), env, out / "logs")
+        for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
+                                        RECORDER_IN_GRAPH):
+            nodes[name] = NodeProcess(name, argv_, env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
                                  or first_dead() is not None,
@@ -294,8 +315,9 @@ def main(argv=None, repo: Path | None = None) -> int:
                     pass
             if "run finished" in line:
                 plant_summary["line"] = line.strip()
-        if "plant" in nodes:
-            nodes["plant"].watchers.append(watch_plant)
+        main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
+        if main_process in nodes:
+            nodes[main_process].watchers.append(watch_plant)
 
         last_mem = 0.0
         while failure is None and not interrupted["value"]:
@@ -309,13 +331,13 @@ def main(argv=None, repo: Path | None = None) -> int:
             dead = first_dead()
             if dead is not None:
                 name, code = dead
-                kind, reason = _outcome(name, nodes[name], out / "logs")
+                name, kind, reason = _outcome(name, nodes[name], out / "logs")
                 if kind == "diverged":
                     diverged = reason
                 else:
                     failure = (name, reason)
                 break
-            if "plant" in nodes and nodes["plant"].poll() == 0:
+            if main_process in nodes and nodes[main_process].poll() == 0:
                 break
             time.sleep(0.1)
     finally:
@@ -329,9 +351,10 @@ def main(argv=None, repo: Path | None = None) -> int:
 
     if failure:
         name, why = failure
+        proc = nodes.get(name) or nodes[main_process]  # one-process: the node's host
         print(f"run_sim: node '{name}' failed: {why}. Its last log lines "
-              f"({nodes[name].log_path}):", file=sys.stderr)
-        for line in nodes[name].tail:
+              f"({proc.log_path}):", file=sys.stderr)
+        for line in proc.tail:
             print(f"    {line}", file=sys.stderr)
         status = 1
     elif diverged:
@@ -350,7 +373,8 @@ def main(argv=None, repo: Path | None = None) -> int:
     else:
         run_status = "ok"
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
-               "status": run_status, "wall_time": round(wall, 2)}
+               "composition": args.composition, "status": run_status,
+               "wall_time": round(wall, 2)}
     if diverged:
         summary["diverged"] = diverged
     if differences:
@@ -436,8 +460,13 @@ def _print_summary(summary: dict) -> None:
                            ("funnel_violations_after_settling", "funnel violations after T_d"),
                            ("cycle_durations", "cycle durations [s]"),
                            ("deadline_misses", "deadline misses"),
-                           ("rejected_commands", "rejected commands")):
-            val = summary.get(key, m.get(key))
+                           ("rejected_commands", "rejected commands"),
+                           ("late_steps", "real time: late steps"),
+                           ("stale_command_steps", "real time: stale commands"),
+                           ("command_age_max", "real time: command age max"),
+                           ("command_age_mean", "real time: command age mean"),
+                           ("no_command_steps", "real time: steps, no command")):
+            val = summary.get(key, m.get(key, (m.get("realtime") or {}).get(key)))
             if val is None:
                 continue
             if isinstance(val, list) and len(val) > 2:

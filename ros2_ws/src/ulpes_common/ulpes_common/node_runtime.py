@@ -7,18 +7,39 @@ Parameter errors exit with status 2 (see ros_params).
 from __future__ import annotations
 
 import sys
-from typing import Callable
+import time
+from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from ulpes_common.paramspec import ParamSpec
+
+#: The ``executor`` parameter every node declares (one spec, shared).
+EXECUTOR_PARAM = ParamSpec(
+    "executor", "events", "rclpy executor of the node's process: events (rclpy's "
+    "EventsExecutor, ~3x less latency per message here) or single (SingleThreadedExecutor); in "
+    "the one-process graph the plant's value is the host's executor", choices=("events", "single"))
+
 _exit_code = {"value": 0}
+_shutdown_handler: list = [None]
 
 
 def request_shutdown(node, code: int = 0) -> None:
-    """Finish the spin of ``node``'s process with ``code`` (called from a callback)."""
+    """Finish the spin of ``node``'s process with ``code`` (called from a callback).
+
+    A process that hosts several nodes (ulpes_bringup.composition) installs its own handler with
+    :func:`set_shutdown_handler`: one node finishing must not end the others' spin at once."""
+    if _shutdown_handler[0] is not None:
+        _shutdown_handler[0](node, code)
+        return
     _exit_code["value"] = code
     node.context.try_shutdown()
+
+
+def set_shutdown_handler(handler: Callable[[object, int], None] | None) -> None:
+    """Route :func:`request_shutdown` to ``handler(node, code)`` (None: the default)."""
+    _shutdown_handler[0] = handler
 
 
 def make_executor(kind: str = "events"):
@@ -34,6 +55,24 @@ def make_executor(kind: str = "events"):
     return SingleThreadedExecutor()
 
 
+def wait_for_acks(nodes, timeout: float = 5.0) -> None:
+    """Block until every reliable subscriber (the recorder) acknowledged everything ``nodes``
+    published, or ``timeout`` wall seconds: a writer destroyed earlier takes its unsent samples
+    with it (a recorder that lagged behind a fast graph would lose the run's last steps)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        for pub in list(node.publishers):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                pub.wait_for_all_acked(Duration(seconds=left))
+            except Exception:  # context already shut down (Ctrl-C of a single node)
+                return
+
+
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,
              args=None) -> int:
     """Create the node with ``factory`` inside an initialised context and spin it until done."""
@@ -45,8 +84,10 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
         executor = make_executor(kind)
         executor.add_node(node)
         try:
-            # spin_once in a loop, not spin(): EventsExecutor.spin() stalled here (lock-step
-            # plant after two steps) while spin_once() does not.
+            # spin_once in a loop, not spin(): rclpy 7.1.6's EventsExecutor.spin() stalls here
+            # (lock-step plant after two steps; in the one-process graph the plant's first
+            # steady-clock timer never ran). Not the QoS-event handlers: it stalls as before
+            # with them removed (topics.create_graph_*), so this loop stays.
             while node.context.ok():
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):

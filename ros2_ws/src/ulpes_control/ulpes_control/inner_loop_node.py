@@ -15,13 +15,17 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics
+from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
-from ulpes_common.node_runtime import main_for
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, override_value, refuse_undeclared
-from ulpes_control.inner_loop import (LAW_MODULES_SPEC, RENAMED_PARAMS, InnerLoopController,
-                                      inner_loop_params)
+from ulpes_control.inner_loop import (
+    LAW_MODULES_SPEC,
+    RENAMED_PARAMS,
+    InnerLoopController,
+    inner_loop_params,
+)
 from ulpes_control.laws import load_laws
 from ulpes_msgs.msg import AssistReference, InnerLoopState, JointTorqueCommand
 
@@ -29,7 +33,7 @@ NODE_PARAMS = (
     ParamSpec("startup.wait_for_publishers", (),
               "topics that must have a publisher before the first step is answered (run_sim "
               "names the assist reference, so step 0 never runs without it)"),
-    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    EXECUTOR_PARAM,
 )
 
 _ZERO = (0.0, 0.0)
@@ -53,17 +57,21 @@ class InnerLoopNode(Node):
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._started = False
         qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
+        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("exo", "patient", "reference"))
-        self.create_subscription(JointState, topics.EXO_JOINT_STATES,
-                                 lambda m: self._on_input("exo", m), sub_qos)
-        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
-                                 lambda m: self._on_input("patient", m), sub_qos)
-        self._sub_reference = self.create_subscription(
-            AssistReference, topics.ASSIST_REFERENCE, lambda m: self._on_input("reference", m),
-            sub_qos)
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
+        subs = {}
+        for name, msg_type, topic, decode in (
+                ("exo", JointState, topics.EXO_JOINT_STATES, wire.joint_state),
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
+                ("reference", AssistReference, topics.ASSIST_REFERENCE, wire.assist_reference)):
+            subs[name] = sub(self, msg_type, topic, wire.raw_callback(
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)), sub_qos,
+                raw=True)
+        self._sub_reference = subs["reference"]
         # Writers after readers: whoever sees our command writer has our readers too.
-        self._pub_state = self.create_publisher(InnerLoopState, topics.INNER_STATE, qos)
-        self._pub_command = self.create_publisher(JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE, qos)
+        self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND, qos)
         self._writers = {topics.TORQUE_COMMAND: self._pub_command,
                          topics.INNER_STATE: self._pub_state}
         # Until the first answer: retry while the start-up condition is not met (no input
@@ -79,7 +87,7 @@ class InnerLoopNode(Node):
         self.get_logger().info(f"inner loop ready: law = {p['law']}")
 
     def _on_input(self, name: str, msg) -> None:
-        stamp = topics.stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         if stamp <= self._last_answered:
             return
         self._inbox.put(name, stamp, msg)
@@ -122,11 +130,11 @@ class InnerLoopNode(Node):
             stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
             patient.velocity, ref.assist_torque if ref is not None else _ZERO)
         cmd = self._command_msg
-        cmd.header.stamp = exo.header.stamp
+        topics.ns_to_stamp(stamp, cmd.header.stamp)
         cmd.effort = out.torque_saturated
         self._pub_command.publish(cmd)
         state = self._state_msg
-        state.header.stamp = exo.header.stamp
+        topics.ns_to_stamp(stamp, state.header.stamp)
         state.law = out.law
         state.reference_position = out.reference_position
         state.reference_velocity = out.reference_velocity

@@ -12,10 +12,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from ulpes_common import topics
+from ulpes_common import topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
-from ulpes_common.node_runtime import main_for
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS, OuterLoopController
@@ -23,7 +23,7 @@ from ulpes_control.trajectory import path_polyline
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
 
 NODE_PARAMS = (
-    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor: ~3x less latency per message here) or single (SingleThreadedExecutor)", choices=("events", "single")),
+    EXECUTOR_PARAM,
 )
 
 
@@ -38,14 +38,18 @@ class OuterLoopNode(Node):
         except ValueError as exc:
             fail(self, exc)
         qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
+        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("patient", "interaction"))
-        self.create_subscription(JointState, topics.PATIENT_JOINT_STATES,
-                                 lambda m: self._on_input("patient", m), sub_qos)
-        self.create_subscription(Interaction, topics.INTERACTION,
-                                 lambda m: self._on_input("interaction", m), sub_qos)
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
+        for name, msg_type, topic, decode in (
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
+                ("interaction", Interaction, topics.INTERACTION, wire.interaction)):
+            sub(self, msg_type, topic, wire.raw_callback(
+                self, topic, decode, lambda m, name=name: self._on_input(name, m)), sub_qos,
+                raw=True)
         # Writers after readers: whoever sees our reference writer has our readers too.
-        self._pub_cycle = self.create_publisher(CycleReport, topics.CYCLE_REPORT, qos)
-        self._pub_reference = self.create_publisher(AssistReference, topics.ASSIST_REFERENCE, qos)
+        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
+        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
         self._writers = {topics.ASSIST_REFERENCE: self._pub_reference,
                          topics.CYCLE_REPORT: self._pub_cycle}
         # Before the first answer our writers must match every reader (volatile readers get
@@ -58,8 +62,7 @@ class OuterLoopNode(Node):
         self._reference_msg = AssistReference()  # refilled each step
         # The desired path (3.1) for viewers: once (transient-local) and again at every cycle
         # end, so a player that seeks into a recording shows it again within one cycle.
-        self._pub_path = self.create_publisher(MarkerArray, topics.PATH_MARKERS,
-                                               topics.graph_qos(depth=1))
+        self._pub_path = pub(self, MarkerArray, topics.PATH_MARKERS, topics.graph_qos(depth=1))
         self._path_marker = MarkerSpec("desired_path", 0, LINE_STRIP, (0.004, 0.0, 0.0),
                                        (0.1, 0.75, 0.2, 0.8))
         self._path_marker.points = [(x, y, 0.0) for x, y in
@@ -76,8 +79,7 @@ class OuterLoopNode(Node):
                 break
 
     def _on_input(self, name: str, msg) -> None:
-        stamp = topics.stamp_to_ns(msg.header.stamp)
-        self._inbox.put(name, stamp, msg)
+        self._inbox.put(name, msg.stamp_ns, msg)
         for pending in self._inbox.pending("patient"):
             if not self._try_answer(pending):
                 break
@@ -99,7 +101,7 @@ class OuterLoopNode(Node):
                 self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
         out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
         ref = self._reference_msg
-        ref.header.stamp = patient.header.stamp
+        topics.ns_to_stamp(stamp, ref.header.stamp)
         ref.cycle = out.cycle
         ref.cycle_duration = out.cycle_duration
         ref.cycle_time = out.cycle_time
@@ -113,7 +115,7 @@ class OuterLoopNode(Node):
         report = out.cycle_report
         if report is not None:
             msg = CycleReport()
-            msg.header.stamp = patient.header.stamp
+            topics.ns_to_stamp(stamp, msg.header.stamp)
             msg.cycle = report.cycle
             msg.start_time = float(report.start_time)
             msg.duration = float(report.duration)

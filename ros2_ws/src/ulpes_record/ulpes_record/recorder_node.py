@@ -274,8 +274,8 @@ class Recorder(Node):
             if live is not None:
                 live(data)
 
-        rec.subscription = self.create_subscription(rec.msg_class, rec.topic, on_message, qos,
-                                                    raw=True)
+        rec.subscription = graph.create_graph_subscription(self, rec.msg_class, rec.topic,
+                                                           on_message, qos, raw=True)
 
     def _register(self, rec: _Recording) -> None:
         """First message of a topic: write its channel with the publishers' offered QoS."""
@@ -286,7 +286,11 @@ class Recorder(Node):
         for topic, types in self.get_topic_names_and_types():
             rec = self._recordings.get(topic)
             if rec is not None:
-                self._adapt(rec)
+                # Only a publisher we do not match can need a re-subscription: two cheap counts
+                # instead of get_publishers_info_by_topic per topic and period (that was 10 % of
+                # the one-process graph's time, issue 9).
+                if rec.subscription.get_publisher_count() < self.count_publishers(topic):
+                    self._adapt(rec)
                 continue
             if topic in self._ignored or (not self._discover_all and topic not in self._pending):
                 continue
@@ -332,7 +336,8 @@ class Recorder(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._ready_publisher = self.create_publisher(Empty, self._params["ready.topic"], qos)
+        self._ready_publisher = graph.create_graph_publisher(self, Empty,
+                                                             self._params["ready.topic"], qos)
         self._ready_publisher.publish(Empty())
         self._ready_timer.cancel()
         self.get_logger().info(f"ready: every publisher of {len(self._params['ready.wait_for_topics'])} "

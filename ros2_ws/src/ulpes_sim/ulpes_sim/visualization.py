@@ -45,15 +45,8 @@ def _qos(depth: int) -> QoSProfile:
 
 
 def _publisher(node, msg_type, topic: str, depth: int):
-    # No default QoS-event handlers: rmw_fastrtps has a lock-order deadlock on those paths at
-    # 1 kHz (ros2/rmw_fastrtps#890); these publishers need none.
-    try:
-        from rclpy.event_handler import PublisherEventCallbacks
-        return node.create_publisher(msg_type, topic, _qos(depth),
-                                     event_callbacks=PublisherEventCallbacks(
-                                         use_default_callbacks=False))
-    except (ImportError, TypeError):
-        return node.create_publisher(msg_type, topic, _qos(depth))
+    # The graph's one endpoint helper (no default QoS-event handlers, ros2/rmw_fastrtps#890).
+    return topics.create_graph_publisher(node, msg_type, topic, _qos(depth))
 
 
 def _fill_transform(msg: TransformStamped, t: visual.Transform) -> None:
