@@ -149,6 +149,9 @@ def test_delay_thresholds():
         "inside", "leaves the funnels", "on its limits", "**diverged** at 40 s"]
     assert "none on the grid" in delay_study.threshold_table(th, 1e-3)
     assert "d = 2 (2 ms)" in delay_study.threshold_table(th, 1e-3)
+    assert delay_study.violation_series(rows, "uptac", [0, 1, 2, 5, 10]) == [0, 4, 90, 900, None]
+    table = delay_study.threshold_table(th, 1e-3, rows, [0, 1, 2, 5, 10])
+    assert "0 → 4 → 90 → 900 → —" in table
 
 
 def test_tde_margin_over_a_path_and_the_mass_spread():

@@ -30,7 +30,7 @@ from pathlib import Path
 from ulpes_experiments import engine, grid, names
 from ulpes_experiments import tables as T
 from ulpes_experiments.montecarlo import seeds_of
-from ulpes_experiments.runner import RunSpec
+from ulpes_experiments.runner import TAG, RunSpec
 from ulpes_experiments.variants import load_scenario
 
 DEFAULT_DELAYS = "0,1,2,5,10"
@@ -108,13 +108,32 @@ def run_table(rows: list[dict], dt: float) -> str:
          T.fmt(r["saturated_share_after_Td"], 2)] for r in rows])
 
 
-def threshold_table(th: dict, dt: float) -> str:
+def violation_series(rows: list[dict], law: str, delays) -> list:
+    """Median funnel violations after T_d (both joints) of ``law`` at each delay (None: no
+    finished run): how fast leaving the funnels grows with the delay."""
+    out = []
+    for d in delays:
+        m = grid.median_range([r["violations_total"] for r in rows
+                               if r["law"] == law and r[AXIS] == d and grid.finished(r)])
+        out.append(None if m["median"] is None else m["median"])
+    return out
+
+
+def threshold_table(th: dict, dt: float, rows: list[dict] | None = None, delays=()) -> str:
     def txt(d):
         return "none on the grid" if d is None else f"d = {d} ({T.g(d * dt * 1e3)} ms)"
-    return T.markdown_table(["law", "first leaves the funnels", "first diverges or sits on its "
-                             "limits", "first diverges"],
-                            [[T.law_label(law), txt(v["leaves_funnels"]), txt(v["fails"]),
-                              txt(v["diverges"])] for law, v in th.items()])
+    head = ["law", "first leaves the funnels", "first diverges or sits on its limits",
+            "first diverges"]
+    if rows:
+        head.append("violations after T_d at d = " + ", ".join(str(d) for d in delays))
+    body = []
+    for law, v in th.items():
+        row = [T.law_label(law), txt(v["leaves_funnels"]), txt(v["fails"]), txt(v["diverges"])]
+        if rows:
+            row.append(" → ".join("—" if x is None else f"{x:.0f}"
+                                  for x in violation_series(rows, law, delays)))
+        body.append(row)
+    return T.markdown_table(head, body)
 
 
 def plot(points: list[dict], rows: list[dict], delays, laws, path: Path, title: str) -> Path:
@@ -207,17 +226,20 @@ def main(argv=None, repo: Path | None = None) -> int:
     cmd = ("python3 scripts/delay_study.py "
            + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     nodes = len({r["ray_node"] for r in rows if r.get("ray_node")})
+    reused = sum(bool((s.get(TAG) or {}).get("reused")) for s in summaries)
     md = [f"# Loop delay ({name}): {', '.join(T.law_label(law) for law in laws)}", "",
           f"Produced by `{cmd}`: {len(rows)} runs ({len(delays)} delays × {len(laws)} laws × "
           f"{len(seeds)} seed{'s' * (len(seeds) != 1)}, {duration:g} s each) in "
           f"{T.duration_text(wall)} wall ({'one run at a time' if args.serial else 'Ray tasks'}"
-          f" on {nodes} Ray node{'s' * (nodes != 1)}). Plant `command.delay_steps` = d: over "
+          f" on {nodes} Ray node{'s' * (nodes != 1)}"
+          f"{f'; {reused} runs reused from an identical earlier run' if reused else ''}). "
+          "Plant `command.delay_steps` = d: over "
           "step k the command that answered step k − d is applied (the first d steps: zero "
           "torque). Every law keeps the paper's parameters.", "",
           "## Thresholds", "",
           f"Leaves the funnels: a funnel violation after T_d in some seed. Sits on its limits: "
           f"some joint at its torque limit for ≥ {ON_LIMITS:.0%} of the steps after T_d in some "
-          "seed.", "", threshold_table(th, dt), "",
+          "seed.", "", threshold_table(th, dt, rows, delays), "",
           "## Per delay, law and seed", "", run_table(rows, dt), "",
           f"Figure: [{figure.name}]({figure.name})", ""]
     (out / "results.md").write_text("\n".join(md))
@@ -227,7 +249,7 @@ def main(argv=None, repo: Path | None = None) -> int:
          "thresholds": th, "points": points,
          "runs": [dict(r, summary=s) for r, s in zip(rows, summaries, strict=True)]},
         indent=2, default=str))
-    print(threshold_table(th, dt))
+    print(threshold_table(th, dt, rows, delays))
     print(f"delay_study: wrote {out / 'results.md'}, results.json and {figure.name} in "
           f"{T.duration_text(wall)}")
     return 0

@@ -39,7 +39,7 @@ from ulpes_experiments import engine, grid, names
 from ulpes_experiments import metrics as M
 from ulpes_experiments import tables as T
 from ulpes_experiments.montecarlo import seeds_of
-from ulpes_experiments.runner import RunSpec
+from ulpes_experiments.runner import TAG, RunSpec
 from ulpes_experiments.variants import load_scenario
 
 DEFAULT_JR = "0.3,0.4,0.5,0.6,0.75,1.0,1.25,1.5"
@@ -320,8 +320,9 @@ def main(argv=None, repo: Path | None = None) -> int:
                   f"{args.duration:g} s per run")
     cmd = ("python3 scripts/jr_study.py "
            + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+    reused = sum(bool((s.get(TAG) or {}).get("reused")) for s in summaries)
     md = report(cmd, name, rows, points, margin, jr_values, laws, seeds, args.duration, wall,
-                v, edges, alpha, spread, figure.name, args.serial)
+                v, edges, alpha, spread, figure.name, args.serial, reused)
     (out / "results.md").write_text(md)
     (out / "results.json").write_text(json.dumps(
         {"command": cmd, "scenario": name, "J_r": jr_values, "laws": laws, "seeds": seeds,
@@ -352,14 +353,16 @@ def summary_lines(v: dict, edges: dict, laws) -> str:
 
 
 def report(cmd, name, rows, points, margin, jr_values, laws, seeds, duration, wall, v, edges,
-           alpha, spread, figure, serial) -> str:
+           alpha, spread, figure, serial, reused=0) -> str:
     bad = [r for r in rows if r["status"] != "ok"]
     nodes = len({r["ray_node"] for r in rows if r.get("ray_node")})
     md = [f"# Case 3 against the reflected actuator inertia J_r ({name})", "",
           f"Produced by `{cmd}`: {len(rows)} runs ({len(jr_values)} J_r × {len(laws)} laws × "
           f"{len(seeds)} seeds {seeds[0]}–{seeds[-1]}, {duration:g} s each) in "
           f"{T.duration_text(wall)} wall ({'one run at a time' if serial else 'Ray tasks'} on "
-          f"{nodes} Ray node{'s' * (nodes != 1)}). Every law keeps the paper's parameters "
+          f"{nodes} Ray node{'s' * (nodes != 1)}"
+          f"{f'; {reused} runs reused from an identical earlier run' if reused else ''}). "
+          "Every law keeps the paper's parameters "
           f"(scenarios/{name}.yaml, α = {T.g(alpha)}); only `exo.armature` = [J_r, J_r] changes. "
           "Seed k draws the Table-4 masses and the noise and reproduces its run.", "",
           "## Measured", "", summary_lines(v, edges, laws).replace("\n", "  \n"), "",
