@@ -165,3 +165,11 @@ def test_tde_margin_over_a_path_and_the_mass_spread():
     assert M.tde_margin(0.5, 1.0, path="case3_curve", mass_factors=(0.9, 0.9)) == pytest.approx(hi)
     m = jr_study.margins([0.5, 1.0], 1.0, 0.2)
     assert m[0.5]["nominal"] == pytest.approx(nominal) and m[0.5]["max"] == pytest.approx(hi)
+
+
+def test_where_text():
+    assert grid.where_text(False, 2, 0) == "Ray tasks on 2 Ray nodes"
+    assert grid.where_text(True, 1, 3) == ("one run at a time on 1 Ray node; 3 runs reused from "
+                                           "an identical earlier run")
+    assert grid.where_text(False, 0, 15) == ("no new run: 15 runs reused from an identical "
+                                             "earlier run")

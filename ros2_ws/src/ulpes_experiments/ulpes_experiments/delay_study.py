@@ -230,9 +230,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     md = [f"# Loop delay ({name}): {', '.join(T.law_label(law) for law in laws)}", "",
           f"Produced by `{cmd}`: {len(rows)} runs ({len(delays)} delays × {len(laws)} laws × "
           f"{len(seeds)} seed{'s' * (len(seeds) != 1)}, {duration:g} s each) in "
-          f"{T.duration_text(wall)} wall ({'one run at a time' if args.serial else 'Ray tasks'}"
-          f" on {nodes} Ray node{'s' * (nodes != 1)}"
-          f"{f'; {reused} runs reused from an identical earlier run' if reused else ''}). "
+          f"{T.duration_text(wall)} wall ({grid.where_text(args.serial, nodes, reused)}). "
           "Plant `command.delay_steps` = d: over "
           "step k the command that answered step k − d is applied (the first d steps: zero "
           "torque). Every law keeps the paper's parameters.", "",

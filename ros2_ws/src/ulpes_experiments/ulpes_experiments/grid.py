@@ -171,6 +171,15 @@ def find(points: list[dict], axis: str, value, law: str) -> dict | None:
     return next((p for p in points if p[axis] == value and p["law"] == law), None)
 
 
+def where_text(serial: bool, nodes: int, reused: int) -> str:
+    """How the runs were made: 'Ray tasks on 2 Ray nodes; 3 runs reused …' / 'no new run: …'."""
+    again = f"{reused} runs reused from an identical earlier run" if reused else ""
+    if not nodes:
+        return "no new run" + (f": {again}" if again else "")
+    how = "one run at a time" if serial else "Ray tasks"
+    return f"{how} on {nodes} Ray node{'s' * (nodes != 1)}" + (f"; {again}" if again else "")
+
+
 def cycle_text(durations: list[list[float]]) -> str:
     """Cycle durations of the seeds: the per-cycle median over the seeds that reached it,
     '6.00, 5.94, 5.85 s' (— if none)."""

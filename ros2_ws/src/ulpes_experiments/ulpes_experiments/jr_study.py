@@ -359,9 +359,7 @@ def report(cmd, name, rows, points, margin, jr_values, laws, seeds, duration, wa
     md = [f"# Case 3 against the reflected actuator inertia J_r ({name})", "",
           f"Produced by `{cmd}`: {len(rows)} runs ({len(jr_values)} J_r × {len(laws)} laws × "
           f"{len(seeds)} seeds {seeds[0]}–{seeds[-1]}, {duration:g} s each) in "
-          f"{T.duration_text(wall)} wall ({'one run at a time' if serial else 'Ray tasks'} on "
-          f"{nodes} Ray node{'s' * (nodes != 1)}"
-          f"{f'; {reused} runs reused from an identical earlier run' if reused else ''}). "
+          f"{T.duration_text(wall)} wall ({grid.where_text(serial, nodes, reused)}). "
           "Every law keeps the paper's parameters "
           f"(scenarios/{name}.yaml, α = {T.g(alpha)}); only `exo.armature` = [J_r, J_r] changes. "
           "Seed k draws the Table-4 masses and the noise and reproduces its run.", "",
