@@ -20,7 +20,7 @@ first step has tau_da' = 0 and theta_p'' = 0.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from ulpes_common.paramspec import ParamSpec
 
@@ -48,6 +48,7 @@ class AdmittanceFilter:
         self.reset()
 
     def reset(self) -> None:
+        """Zero offset Delta_theta and forget the last input (the next update starts afresh)."""
         n = len(self.stiffness)
         self.offset = (0.0,) * n           # Delta_theta
         self._last_torque = None           # u_{k-1}
@@ -57,7 +58,7 @@ class AdmittanceFilter:
         if dt != self._coeff_dt:  # recompute only when the step changes
             self._coeff_dt = dt
             coeffs = []
-            for k, b in zip(self.stiffness, self.damping):
+            for k, b in zip(self.stiffness, self.damping, strict=True):
                 tc = b / k
                 a = math.exp(-dt / tc)
                 ratio = (tc / dt) * (1.0 - a)   # in (0, 1) for any dt > 0
@@ -78,7 +79,7 @@ class AdmittanceFilter:
             u_prev, v_prev = self._last_torque, self._last_patient_velocity
             inv_dt, coeffs = 1.0 / dt, self._coefficients(dt)
         offsets, pos, vel, acc = [], [], [], []
-        for j, (k, b) in enumerate(zip(self.stiffness, self.damping)):
+        for j, (k, b) in enumerate(zip(self.stiffness, self.damping, strict=True)):
             x = self.offset[j]
             if coeffs is not None:
                 a, b0, b1 = coeffs[j]

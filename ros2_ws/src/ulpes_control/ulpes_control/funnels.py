@@ -15,8 +15,9 @@ Paper corrections (see ``doc/inner_loop.md`` and docs/errata.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -70,7 +71,7 @@ def check_funnel_params(values: Mapping[str, Any]) -> None:
     for side in ("lower", "upper"):
         excess = values[f"funnel.{side}_initial_excess"]
         final = values[f"funnel.{side}_final"]
-        for joint, (m0, minf) in enumerate(zip(excess, final)):
+        for joint, (m0, minf) in enumerate(zip(excess, final, strict=True)):
             require(m0 > minf, f"funnel.{side}_initial_excess", list(excess),
                     f"each value > funnel.{side}_final (joint {joint}: {m0:g} <= {minf:g}); "
                     "the paper requires mu_0 > mu_inf > 0")
@@ -143,7 +144,8 @@ class PerformanceFunnel:
         decay = math.exp(1.0 - 1.0 / w)
         shape = w * decay                                       # mu = mu0·shape + mu_inf
         slope = 0.0 if t < 0.0 else -(1.0 + 1.0 / w) * decay / td
-        return (tuple([m0 * shape + mi for m0, mi in zip(self.initial_excess, self.final_width)]),
+        return (tuple([m0 * shape + mi
+                       for m0, mi in zip(self.initial_excess, self.final_width, strict=True)]),
                 tuple([m0 * slope for m0 in self.initial_excess]))
 
     def value(self, t: float) -> np.ndarray:
@@ -196,19 +198,23 @@ class ShiftingFunction:
     offset: float
 
     def value_and_rate(self, t: float) -> tuple[float, float]:
+        """(g_s(t), dg_s/dt) of (3.14), continuous form; see :func:`shifting_value`."""
         ramp = max(t, 0.0) / self.shifting_time + self.offset
         if ramp >= 1.0:
             return 1.0, 0.0
         return ramp, (1.0 / self.shifting_time if t >= 0.0 else 0.0)
 
     def value(self, t: float) -> float:
+        """g_s(t) of (3.14), continuous form."""
         return self.value_and_rate(t)[0]
 
     def rate(self, t: float) -> float:
+        """dg_s/dt at t (the right derivative at the kink)."""
         return self.value_and_rate(t)[1]
 
 
 def shifting_from_params(values: Mapping[str, Any]) -> ShiftingFunction:
+    """g_s of (3.14) from validated ``shifting.*`` parameters."""
     return ShiftingFunction(values["shifting.time"], values["shifting.offset"])
 
 

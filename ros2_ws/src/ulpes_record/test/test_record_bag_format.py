@@ -17,13 +17,19 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from record_synth import Messages, stamp
 from ulpes_record.bag_reader import Bag, repair
 from ulpes_record.bag_sink import BagSink, first_field_type, leading_time_ns, stamp_rule
-from ulpes_record.bag_writer import (BagExistsError, BagWriter, interface_file, message_definition,
-                                     qos_profile_dict, write_messages)
+from ulpes_record.bag_writer import (
+    BagExistsError,
+    BagWriter,
+    interface_file,
+    message_definition,
+    qos_profile_dict,
+    write_messages,
+)
 from ulpes_record.cdr_columns import compile_flat_decoder
 
 INTERACTION = "ulpes_msgs/msg/Interaction"
@@ -43,7 +49,8 @@ def msgs():
 def _interaction_values(k: int) -> dict:
     return {"header": {"stamp": stamp(k * 1e-3), "frame_id": f"f{k % 3}"},
             "assist_torque": [0.5 * k, -0.25 * k], "muscle_torque": [1.0 + k, 2.0],
-            "tremor_torque": [0.0, -k * 1e-3], "endpoint": {"x": 0.3 + k * 1e-4, "y": -0.1, "z": 0.0},
+            "tremor_torque": [0.0, -k * 1e-3],
+            "endpoint": {"x": 0.3 + k * 1e-4, "y": -0.1, "z": 0.0},
             "motor_torque": [3.0, -4.0 * k], "movement_capability": 1.0 / (k + 1),
             "command_accepted": k % 2 == 0}
 
@@ -217,12 +224,13 @@ def test_flat_decoder_equals_mcap_ros2_on_every_field(msgs):
     fast = compile_flat_decoder(STATE, definition)
     assert compile_flat_decoder(DIAG, message_definition(DIAG)) is None  # falls back
     from mcap.records import Schema
-    slow = DecoderFactory().decoder_for("cdr", Schema(id=1, name=STATE, encoding="ros2msg", data=definition.encode()))
+    slow = DecoderFactory().decoder_for(
+        "cdr", Schema(id=1, name=STATE, encoding="ros2msg", data=definition.encode()))
     data = msgs.cdr(STATE, header={"stamp": stamp(2.25), "frame_id": "abc"}, law="blf_smc",
                     reference_position=[0.1, -0.2], tracking_error=[1e-3, -2e-3],
                     funnel_lower=[0.5, 0.25], shifting=0.75, funnel_violation=[True, False],
                     torque_saturated=[19.0, -9.5])
-    assert dict(zip(fast.names, fast.decode(data))) == flatten_message(slow(data))
+    assert dict(zip(fast.names, fast.decode(data), strict=True)) == flatten_message(slow(data))
 
 
 def test_writer_refuses_an_existing_bag(tmp_path):

@@ -18,7 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg  # noqa: E402
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
 from ulpes_record.bag_reader import Bag  # noqa: E402
 
@@ -140,6 +140,7 @@ def _rosbags_store(reader) -> object:
 
 def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_node):
     from std_msgs.msg import String
+
     from ulpes_msgs.msg import CycleReport, Interaction
 
     domain = DOMAINS["sigint"]
@@ -160,7 +161,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
 
     node = ros_node(domain)
     # The recorder is not ready while the topics it waits for have no publisher.
-    _wait_for(lambda: node.count_subscribers(INTERACTION_TOPIC) > 0, 15, "discovery of the recorder")
+    _wait_for(lambda: node.count_subscribers(INTERACTION_TOPIC) > 0, 15,
+              "discovery of the recorder")
     time.sleep(0.3)
     assert node.count_publishers(READY) == 0
     pub_clock = node.create_publisher(type(_clock(0)), "/clock", _graph_qos())
@@ -173,7 +175,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
     # re-subscribed with the QoS offered): what the graph waits for before its first step.
     _wait_for(lambda: node.count_publishers(READY) > 0, 15, "the recorder's ready topic")
     for pub in (pub_clock, pub_inter, pub_cycle, pub_be):
-        _wait_for(lambda: pub.get_subscription_count() > 0, 15, f"recorder on {pub.topic_name}")
+        _wait_for(lambda pub=pub: pub.get_subscription_count() > 0, 15,
+                  f"recorder on {pub.topic_name}")
 
     published: dict[str, list] = {"/clock": [], INTERACTION_TOPIC: [], "/ulpes/outer/cycle": [],
                                   "/itest/late": [], "/itest/listed_best_effort": []}
@@ -224,7 +227,7 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             recorded.setdefault(conn.topic, []).append((t, bytes(raw), conn.msgtype))
     for topic, msgs in published.items():
         assert len(recorded.get(topic, [])) == len(msgs), topic
-        for (t, raw, msgtype), msg in zip(recorded[topic], msgs):
+        for (_t, raw, msgtype), msg in zip(recorded[topic], msgs, strict=True):
             # The wire bytes: exactly the CDR rosbags' serializer makes of the decoded message
             # (zeros in alignment gaps, unlike rclpy's serialize_message), then only the zeros
             # DDS pads a payload with to a multiple of 4: deterministic, reproducible bytes.
@@ -232,7 +235,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             assert raw[:len(cdr)] == cdr
             assert raw[len(cdr):] == bytes(len(raw) - len(cdr)) and len(raw) % 4 == 0
             assert deserialize_message(raw, type(msg)) == msg  # every field, as published
-    for (t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC]):
+    for (_t, raw, msgtype), msg in zip(recorded[INTERACTION_TOPIC], published[INTERACTION_TOPIC],
+                                       strict=True):
         d = store.deserialize_cdr(raw, msgtype)
         assert (d.header.stamp.sec, d.header.stamp.nanosec, d.header.frame_id) == (
             msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id)
@@ -304,7 +308,7 @@ def test_sigkill_leaves_all_but_the_last_chunk(tmp_path, start_recorder, ros_nod
     got = [data for _topic, _type, _t, data in bag.raw_messages([INTERACTION_TOPIC])]
     assert 0 < len(got) <= len(sent)  # equal only if the last message closed a chunk
     # What survived is exactly the first messages ...
-    for data, msg in zip(got, sent_msgs):
+    for data, msg in zip(got, sent_msgs, strict=False):  # got: a prefix of sent_msgs
         assert deserialize_message(data, Interaction) == msg
     # ... and what was lost fits in one chunk (message record = 31 bytes + payload, and the
     # payload is at least rclpy's serialization minus its 8 bytes of padding).

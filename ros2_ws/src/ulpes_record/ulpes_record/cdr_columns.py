@@ -14,12 +14,12 @@ sequences of messages (e.g. DiagnosticArray), wstrings, big-endian payloads (dec
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-from rosbags.typesys import get_types_from_msg
 from rosbags.interfaces import Nodetype
+from rosbags.typesys import get_types_from_msg
 
 # type -> (struct code, size, column kind)
 _PRIMITIVES = {
@@ -168,11 +168,12 @@ def rows_to_columns(decoder: FlatDecoder, rows: list[list]) -> dict[str, np.ndar
     padded with NaN (numbers) or '' (strings) where a message's sequence was shorter."""
     out: dict[str, np.ndarray] = {}
     if not rows:
-        for name, kind in zip(decoder.names, decoder.kinds):
+        for name, kind in zip(decoder.names, decoder.kinds, strict=True):
             if kind in "fibs":
                 out[name] = np.array([], dtype=_dtype(kind))
         return out
-    for name, kind, values in zip(decoder.names, decoder.kinds, zip(*rows)):
+    columns = zip(*rows, strict=True)  # every row has one value per name
+    for name, kind, values in zip(decoder.names, decoder.kinds, columns, strict=True):
         if kind == "i":
             out[name] = np.asarray(values)  # int64, or uint64 beyond its range
         elif kind in "fb":

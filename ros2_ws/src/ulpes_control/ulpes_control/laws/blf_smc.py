@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-
 from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
 
 _HALF_PI = 0.5 * math.pi
@@ -71,6 +70,7 @@ class BlfSmc(ControlLaw):
         self._inv_alpha = 1.0 / common.alpha
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_c of (4.2) per joint for one control step."""
         clip = self.context.barrier_clip
         torques, violations = [], []
         for j in range(self.joints):

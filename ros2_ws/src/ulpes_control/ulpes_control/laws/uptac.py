@@ -59,7 +59,6 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec, require
-
 from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
 
 _HALF_PI = 0.5 * math.pi
@@ -138,9 +137,9 @@ class Uptac(ControlLaw):
         # lambda1 slopes 2·mu_M/mu_m (Assumption 3.3: mu_M = 2·mu0/T_d, mu_m = mu_inf)
         lo, up = common.funnel_lower, common.funnel_upper
         self._slope_lower = tuple(float(2.0 * m / n)
-                                  for m, n in zip(lo.rate_bound, lo.lower_bound))
+                                  for m, n in zip(lo.rate_bound, lo.lower_bound, strict=True))
         self._slope_upper = tuple(float(2.0 * m / n)
-                                  for m, n in zip(up.rate_bound, up.lower_bound))
+                                  for m, n in zip(up.rate_bound, up.lower_bound, strict=True))
         floor = self.params["uptac.s2_floor"]
         self._s2_floor = floor
         self._floor_comp1 = floor ** (self._k_comp1_s2 - 1.0)
@@ -151,6 +150,7 @@ class Uptac(ControlLaw):
         self.reset()
 
     def reset(self) -> None:
+        """Zero the adaptive estimates of (3.47) and forget the frozen step terms."""
         self.adaptive_estimate = (0.0,) * self.joints
         self._adaptive_rate = (0.0,) * self.joints
         self._frozen = [None] * self.joints
@@ -178,14 +178,16 @@ class Uptac(ControlLaw):
 
     def torque_given_auxiliary(self, joint: int, auxiliary: float,
                                velocity_change: float = 0.0) -> float:
+        """tau_v of (3.45) for ``joint`` at q = ``auxiliary`` (see ControlLaw)."""
         return self._torque(joint, auxiliary, velocity_change)[0]
 
     def update(self, inputs: LawInputs) -> LawOutput:
+        """tau_v of (3.45) per joint; first advances the adaptive law (3.47) over the last dt."""
         dt = inputs.dt
         if dt > 0.0:  # explicit Euler of (3.47) over the interval that just ended
             limit, leak = self._zeta_limit, self._leakage
             zeta = []
-            for z, rate in zip(self.adaptive_estimate, self._adaptive_rate):
+            for z, rate in zip(self.adaptive_estimate, self._adaptive_rate, strict=True):
                 z += dt * (rate - leak * z)
                 zeta.append(limit if z > limit else -limit if z < -limit else z)
             self.adaptive_estimate = tuple(zeta)
