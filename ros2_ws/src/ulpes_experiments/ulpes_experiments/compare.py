@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ulpes_experiments import engine
 from ulpes_experiments.runner import TAG, RunSpec
-from ulpes_experiments.tables import LAW_LABELS
+from ulpes_experiments.tables import LAW_LABELS, split_names
 from ulpes_experiments.variants import load_scenario
 
 #: Table 3 of the paper (Case 1): mean absolute error of each quantity.
@@ -116,7 +116,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     ap.add_argument("--seed", type=int, default=None)
     engine.add_arguments(ap)
     args = ap.parse_args(argv)
-    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
+    laws = split_names(args.laws)
     scenario_name = Path(args.scenario).stem
     out = (args.out or repo / "results" / scenario_name).resolve()
     out.mkdir(parents=True, exist_ok=True)

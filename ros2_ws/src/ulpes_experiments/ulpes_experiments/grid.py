@@ -14,6 +14,7 @@ import numpy as np
 
 from ulpes_experiments import metrics as M
 from ulpes_experiments.runner import TAG
+from ulpes_experiments.tables import split_names
 
 
 def parse_values(text: str, kind=float) -> list:
@@ -28,7 +29,8 @@ def parse_values(text: str, kind=float) -> list:
 
 
 def parse_laws(text: str) -> list[str]:
-    return [law.strip() for law in str(text).split(",") if law.strip()]
+    """The --laws list (see :func:`tables.split_names`)."""
+    return split_names(text)
 
 
 def _pair(v):

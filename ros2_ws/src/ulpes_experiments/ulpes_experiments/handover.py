@@ -234,7 +234,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
 def main(argv=None, repo: Path | None = None) -> int:
     repo = Path(repo or Path.cwd())
     args = parser(repo).parse_args(argv)
-    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    scenarios = X.split_names(args.scenarios)
     out = args.out.resolve()
     (out / "runs").mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()

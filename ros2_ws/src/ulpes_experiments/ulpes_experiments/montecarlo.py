@@ -163,7 +163,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
 def main(argv=None, repo: Path | None = None) -> int:
     repo = Path(repo or Path.cwd())
     args = parser(repo).parse_args(argv)
-    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
+    laws = T.split_names(args.laws)
     seeds = seeds_of(args.seeds, args.first_seed)
     name = Path(args.scenario).stem
     base = load_scenario(args.scenario, repo / "scenarios")

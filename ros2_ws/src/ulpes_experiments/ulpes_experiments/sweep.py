@@ -411,7 +411,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
 def main(argv=None, repo: Path | None = None) -> int:
     repo = Path(repo or Path.cwd())
     args = parser(repo).parse_args(argv)
-    laws = [law.strip() for law in args.laws.split(",") if law.strip()]
+    laws = T.split_names(args.laws)
     jr_values, alpha_values = parse_list(args.jr), parse_list(args.alpha)
     eps_values, offsets = parse_list(args.eps), parse_list(args.offsets)
     out = args.out.resolve()

@@ -78,3 +78,8 @@ def duration_text(seconds: float | None) -> str:
     if s < 3600:
         return f"{s // 60}m{s % 60:02d}s"
     return f"{s // 3600}h{(s % 3600) // 60:02d}m"
+
+
+def split_names(text: str) -> list[str]:
+    """A comma-separated command-line list: 'uptac, tde_smc,' -> ['uptac', 'tde_smc']."""
+    return [name.strip() for name in str(text).split(",") if name.strip()]
