@@ -172,6 +172,7 @@ def test_bench_graph_prints_and_writes_the_table(tmp_path):
     for r in rows:
         assert set(r) == keys
         assert r["wall_s"] > 0 and r["rtf"] > 0 and r["us_per_step"] > 0 and r["peak_rss_mib"] > 0
+        # wall_s has 4 decimals: the direct row of a 0.3 s window is only ~30 ms
         assert r["rtf"] == pytest.approx(0.3 / r["wall_s"], rel=1e-2)
     assert rows[0]["ratio_to_direct"] == 1.0
     for line in ("direct", "one-process", "per-node", "RTF", "µs/step"):

@@ -101,7 +101,7 @@ def graph_run(repo: Path, composition: str, record: bool, duration: float, out: 
 def row(mode: str, record: bool, wall_s: float, duration: float, steps: int,
         floor_us: float | None, peak_rss_mib) -> dict:
     us = wall_s / steps * 1e6
-    return {"mode": mode, "record": record, "wall_s": round(wall_s, 3),
+    return {"mode": mode, "record": record, "wall_s": round(wall_s, 4),
             "rtf": round(duration / wall_s, 3), "us_per_step": round(us, 1),
             "ratio_to_direct": round(us / floor_us, 2) if floor_us else None,
             "peak_rss_mib": None if peak_rss_mib is None else round(float(peak_rss_mib), 1)}
