@@ -26,6 +26,8 @@ WS = REPO / "ros2_ws"
 STAMPS = VENV / "ulpes-stamps"
 REQUIRED_PYTHON = (3, 11)
 ENV_MARKER = "ULPES_SIM_ENV"  # set in the re-executed process: the environment is ready
+FASTDDS_PROFILE = REPO / "env" / "fastdds.xml"
+FASTDDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"  # what Fast DDS 2.14 (Jazzy) reads
 
 
 class BootstrapError(Exception):
@@ -203,9 +205,27 @@ def _ensure_build() -> bool:
         raise BootstrapError(f"{exc}\n  per-package logs: {log_dir / 'latest_build'}; fix the "
                              "package and run again (only changed packages rebuild).") from None
     (STAMPS / "ros-env-v3.json").unlink(missing_ok=True)
+    _precompile()
     stamp.write_text(json.dumps(digests, indent=1))
     _say(f"built in {time.monotonic() - t0:.0f} s")
     return True
+
+
+def _precompile() -> None:
+    """Byte-compile the workspace (sources, generated message modules) and the venv now, and
+    build matplotlib's font cache: otherwise the first graph of a fresh clone compiles them as
+    it starts (seconds on a busy machine, and a start-up gate racing that is what lost messages
+    in a fresh clone's first run). compileall skips what is up to date, so a rebuild costs
+    little."""
+    py = str(_venv_python())
+    # Not _run: a few files in third-party packages are not valid Python 3.11 (templates, test
+    # data); compileall reports them and compiles the rest, which is all we need.
+    with open(WS / "log" / "bootstrap-compile.log", "w") as log:
+        subprocess.run([py, "-m", "compileall", "-q", "-j", "0", str(WS / "src"),
+                        str(WS / "install"), str(VENV / "lib")], stdout=log,
+                       stderr=subprocess.STDOUT)
+        subprocess.run([py, "-c", "import matplotlib; matplotlib.use('Agg'); "
+                        "import matplotlib.pyplot"], stdout=log, stderr=subprocess.STDOUT)
 
 
 def ros_environment() -> dict:
@@ -259,7 +279,14 @@ def apply_environment(delta: dict, env: dict) -> dict:
             env[key] = os.pathsep.join(add + have)
         else:
             env[key] = value
+    # The project's Fast DDS profile (env/fastdds.xml: 50 ms heartbeats), unless the user has one.
+    env.setdefault(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))
     return env
+
+
+def test_paths() -> list[str]:
+    """What the whole suite runs: every package's ``test/`` folder and ``tests/`` (relative)."""
+    return [str(p.relative_to(REPO)) for p in sorted((WS / "src").glob("*/test"))] + ["tests"]
 
 
 def ensure(reexec: bool = True) -> None:

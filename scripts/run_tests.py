@@ -27,8 +27,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 args = sys.argv[1:]
 if not any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in args):
-    args = [str(p.relative_to(REPO)) for p in sorted((REPO / "ros2_ws" / "src").glob("*/test"))] \
-        + ["tests"] + args
+    args = _bootstrap.test_paths() + args
 code = pytest.main(args)
 if code == pytest.ExitCode.NO_TESTS_COLLECTED:
     print("run_tests: no tests were collected; treating that as a failure", file=sys.stderr)

@@ -43,8 +43,8 @@ class Processes:
         self.procs: list[subprocess.Popen] = []
 
     def start(self, args, env, **kw) -> subprocess.Popen:
-        p = subprocess.Popen(args, env=env, start_new_session=True, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, preexec_fn=_die_with_parent,
+        kw = {"stdout": subprocess.PIPE, "stderr": subprocess.STDOUT, "text": True, **kw}
+        p = subprocess.Popen(args, env=env, start_new_session=True, preexec_fn=_die_with_parent,
                              **kw)
         self.procs.append(p)
         return p

@@ -41,12 +41,35 @@ class StandIn(Node):
         self.faults, self.kp, self.kd, self.target = faults, kp, kd, target
         self.exo, self.patient = [], []
         self.last_rx = None
+        # graph QoS: no answer before our writer matched the plant's (volatile) command reader,
+        # as the graph's controllers do (an answer sent earlier would be lost, and lock-step
+        # would wait for it until command.timeout). The states wait meanwhile: the readers are
+        # transient-local. A tutorial client cannot know; it relies on discovery being quick.
+        self.gate = qos_kind != "tutorial"
+        self.waiting = []
 
     def on_patient(self, m):
         self.patient.append([topics.stamp_to_ns(m.header.stamp), *m.position, *m.velocity,
                              *m.effort])
 
+    def matched(self) -> bool:
+        return not self.gate or self.pub.get_subscription_count() > 0
+
     def on_exo(self, m):
+        if not self.matched():
+            self.waiting.append(m)
+            return
+        while self.waiting:
+            self.answer(self.waiting.pop(0))
+        self.answer(m)
+
+    def flush(self):
+        """Answer the states that arrived before our writer matched (called from the loop)."""
+        if self.waiting and self.matched():
+            while self.waiting:
+                self.answer(self.waiting.pop(0))
+
+    def answer(self, m):
         self.last_rx = time.monotonic()
         ns = topics.stamp_to_ns(m.header.stamp)
         k = len(self.exo)
@@ -91,7 +114,8 @@ def main():
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     while not stop["v"]:
-        ex.spin_once(timeout_sec=0.05)
+        ex.spin_once(timeout_sec=0.05 if not node.waiting else 0.005)
+        node.flush()
         if node.last_rx is not None and time.monotonic() - node.last_rx > 3.0:
             break
     with open(a.out, "w") as f:

@@ -144,7 +144,60 @@ def generated_docs(src: Path = SRC) -> dict[Path, str]:
             texts[path] = text[:found.start()] + block + text[found.end():]
         else:
             texts[path] = text.rstrip("\n") + f"\n\n## Parameters of `{node}`\n\n{block}\n"
+    readme = src.parent.parent / "README.md"
+    graph = _readme_with_graph_table(readme)
+    if graph is not None:
+        texts[readme] = graph
     return texts
+
+
+GRAPH_BEGIN = "<!-- BEGIN GENERATED GRAPH TOPICS -->"
+GRAPH_END = "<!-- END GENERATED GRAPH TOPICS -->"
+_RATES = {"per-step": "every step (1 kHz sim)", "per-cycle": "once per cycle",
+          "visual": "`visualization.rate` (50 Hz sim)", "once": "once (latched)"}
+_NODE_WORDS = {"plant": "plant", "outer_loop": "outer loop", "inner_loop": "inner loop",
+               "recorder": "recorder"}
+
+
+def graph_table() -> str:
+    """The README's table of what the graph publishes, from ``ulpes_common.topics.PUBLISHED``."""
+    from ulpes_common import topics
+
+    def qos_text(depth: int) -> str:
+        return f"reliable, transient-local, {depth}"
+
+    lines = ["| topic | type | from → to | rate | QoS (publisher / graph's subscribers) |",
+             "|---|---|---|---|---|"]
+    readers_of = {t for inputs in topics.SUBSCRIBED.values() for t in inputs}
+    for t in topics.PUBLISHED:
+        if t.name == topics.CLOCK:
+            sub = "rclpy's time source"
+        elif t.name in readers_of:
+            durability = ("transient-local" if t.name in topics.PLANT_STATE_TOPICS
+                          else "volatile")
+            sub = f"reliable, {durability}, {topics.GRAPH_HISTORY_DEPTH}"
+        elif t.publisher == "recorder":
+            sub = "— (the plant counts its publishers)"
+        else:
+            sub = "recorder: reliable, transient-local, 10 000"
+        pkg, _, name = t.type.split("/")
+        lines.append(f"| `{t.name}` | {pkg}/{name} | {_NODE_WORDS[t.publisher]} → {t.readers} "
+                     f"| {t.rate_text or _RATES[t.rate]}"
+                     f"{' (display)' if t.visual else ''} | {qos_text(t.depth)} / {sub} |")
+    return "\n".join(lines)
+
+
+def _readme_with_graph_table(readme: Path) -> str | None:
+    if not readme.is_file():
+        return None
+    text = readme.read_text()
+    pattern = re.compile(re.escape(GRAPH_BEGIN) + r"\n(?:.*?\n)?" + re.escape(GRAPH_END),
+                         re.DOTALL)
+    found = pattern.search(text)
+    if not found:
+        return None
+    block = "\n".join((GRAPH_BEGIN, graph_table(), GRAPH_END))
+    return text[:found.start()] + block + text[found.end():]
 
 
 def differences(src: Path = SRC) -> list[str]:

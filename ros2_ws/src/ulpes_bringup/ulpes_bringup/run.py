@@ -17,6 +17,7 @@ from ulpes_bringup import domains
 from ulpes_bringup.nodes import (
     COMPOSITIONS,
     DEFAULT_COMPOSITION,
+    GRAPH_NODES,
     GRAPH_PROCESS,
     RECORDER_IN_GRAPH,
     node_command,
@@ -160,16 +161,21 @@ def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> Non
     everyone["use_sim_time"] = True
     for node in ("outer_loop", "inner_loop", "recorder"):
         values.setdefault(node, {})["use_sim_time"] = True
+    from ulpes_common import topics
+
     plant = values.setdefault("plant", {})
     plant["use_sim_time"] = False  # the plant owns /clock
-    # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
-    plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
-                                            "/ulpes/outer/assist_reference"]
-    if not args.no_record:  # the recorder announces itself once it receives from every publisher
-        plant["startup.wait_for_publishers"].append("/ulpes/recorder/ready")
+    # Start-up, from the graph's topic table: step 0 waits for the controllers and, when
+    # recording, for the recorder's ready topic (deterministic start, no lost step); the
+    # recorder is ready once it matched every topic the other nodes publish in this run.
+    record = not args.no_record
+    nodes = [n for n in GRAPH_NODES] + (["recorder"] if record else [])
+    plant["startup.wait_for_publishers"] = topics.startup_topics("plant", nodes, record)
     inner = values.setdefault("inner_loop", {})
-    inner["startup.wait_for_publishers"] = ["/ulpes/outer/assist_reference"]
+    inner["startup.wait_for_publishers"] = topics.startup_topics("inner_loop", nodes, record)
     rec = values.setdefault("recorder", {})
+    rec["ready.wait_for_topics"] = topics.recorder_ready_topics(
+        nodes, visualization=float(plant.get("visualization.rate", 50.0)) > 0)
     rec["bag.output_dir"] = str(out / "bag")
     rec["run.scenario_name"] = scenario_name
     rec["run.scenario_file"] = str(out / "params.yaml")

@@ -6,6 +6,7 @@ Parameter errors exit with status 2 (see ros_params).
 """
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -21,6 +22,11 @@ EXECUTOR_PARAM = ParamSpec(
     "EventsExecutor, ~3x less latency per message here) or single (SingleThreadedExecutor); in "
     "the one-process graph the plant's value is the host's executor", choices=("events", "single"))
 
+#: Wall seconds a node's process waits, at its end, for its readers to acknowledge everything it
+#: published (with env/fastdds.xml's 50 ms heartbeats this takes ~0.1 s; a reader that hangs
+#: cannot hold the end up longer).
+ACK_TIMEOUT = 5.0
+
 _exit_code = {"value": 0}
 _shutdown_handler: list = [None]
 
@@ -34,6 +40,10 @@ def request_shutdown(node, code: int = 0) -> None:
         _shutdown_handler[0](node, code)
         return
     _exit_code["value"] = code
+    # Our writers go with the context: first let every reliable reader have everything (a
+    # reader in another process that fell behind, e.g. a recorder on a loaded machine, is still
+    # being repaired; measured: half of a 2 s run's /tf lost without this).
+    wait_for_acks([node], timeout=ACK_TIMEOUT)
     node.context.try_shutdown()
 
 
@@ -75,8 +85,23 @@ def wait_for_acks(nodes, timeout: float = 5.0) -> None:
 
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,
              args=None) -> int:
-    """Create the node with ``factory`` inside an initialised context and spin it until done."""
-    rclpy.init(args=args)
+    """Create the node with ``factory`` inside an initialised context and spin it until done.
+
+    SIGINT/SIGTERM end the spin (a second one: at once); then the node's ``on_shutdown`` runs
+    and its readers get :data:`ACK_TIMEOUT` to acknowledge what it published, before the
+    context (and the writers) go. rclpy's own handlers would shut the context down at the
+    signal, dropping what a slow reader in another process had not received yet."""
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        if stop["signal"] is not None:
+            raise KeyboardInterrupt
+        stop["signal"] = signum
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         node = factory()
@@ -88,7 +113,7 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
             # (lock-step plant after two steps; in the one-process graph the plant's first
             # steady-clock timer never ran). Not the QoS-event handlers: it stalls as before
             # with them removed (topics.create_graph_*), so this loop stays.
-            while node.context.ok():
+            while node.context.ok() and stop["signal"] is None:
                 executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
@@ -96,9 +121,16 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
             on_exit = getattr(node, "on_shutdown", None)
             if on_exit is not None:
                 on_exit()
+            if stop["signal"] is not None and node.context.ok():
+                try:
+                    wait_for_acks([node], timeout=ACK_TIMEOUT)
+                except KeyboardInterrupt:
+                    pass
     except SystemExit as exc:
         _exit_code["value"] = exc.code if isinstance(exc.code, int) else 1
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if node is not None:
             try:
                 node.destroy_node()

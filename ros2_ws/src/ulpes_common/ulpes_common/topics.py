@@ -4,6 +4,8 @@ No rclpy import at module level beyond the QoS helper, so the names can be used 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 CLOCK = "/clock"
 EXO_JOINT_STATES = "/ulpes/exo/joint_states"
 PATIENT_JOINT_STATES = "/ulpes/patient/joint_states"
@@ -24,35 +26,115 @@ PATH_MARKERS = "/ulpes/visualization/path"
 EXO_JOINT_NAMES = ("exo_shoulder", "exo_elbow")
 PATIENT_JOINT_NAMES = ("patient_shoulder", "patient_elbow")
 
-#: Every topic of the graph with its type (what the recorder subscribes to from the start).
-GRAPH_TOPICS = {
-    CLOCK: "rosgraph_msgs/msg/Clock",
-    EXO_JOINT_STATES: "sensor_msgs/msg/JointState",
-    PATIENT_JOINT_STATES: "sensor_msgs/msg/JointState",
-    INTERACTION: "ulpes_msgs/msg/Interaction",
-    TORQUE_COMMAND: "ulpes_msgs/msg/JointTorqueCommand",
-    ASSIST_REFERENCE: "ulpes_msgs/msg/AssistReference",
-    CYCLE_REPORT: "ulpes_msgs/msg/CycleReport",
-    INNER_STATE: "ulpes_msgs/msg/InnerLoopState",
-    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
-    ROSOUT: "rcl_interfaces/msg/Log",
-}
-
-#: Display-only topics (plant: description, frames, markers; outer loop: the path). The recorder
-#: subscribes to them from the start but does not wait for them (they are off with
-#: ``visualization.rate`` = 0).
-VISUALIZATION_TOPICS = {
-    ROBOT_DESCRIPTION: "std_msgs/msg/String",
-    TF: "tf2_msgs/msg/TFMessage",
-    TF_STATIC: "tf2_msgs/msg/TFMessage",
-    VISUALIZATION_MARKERS: "visualization_msgs/msg/MarkerArray",
-    PATH_MARKERS: "visualization_msgs/msg/MarkerArray",
-}
-
 #: Depth of the graph's publishers' history. Reliable + transient-local with this depth means a
 #: subscriber that matches a little late (discovery is asynchronous) still receives every
 #: lock-step message, so no step is lost at start-up; ~1 s of sim time at 1 kHz.
 GRAPH_HISTORY_DEPTH = 1000
+RECORDER_READY = "/ulpes/recorder/ready"
+
+# How often a topic is published (the README's "rate" column and the recorder's gates).
+PER_STEP = "per-step"    # once per simulation step (1 kHz sim)
+PER_CYCLE = "per-cycle"  # when a rehabilitation cycle ends
+PERIODIC = "periodic"    # every diagnostics.period of sim time
+VISUAL = "visual"        # every 1/visualization.rate of sim time
+ONCE = "once"            # at start (latched: transient-local history)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic the graph publishes: the node that owns its publisher and what it offers.
+
+    Every publisher of the graph is reliable + transient-local with history ``depth``
+    (:meth:`qos`); ``visual`` topics exist only while the plant's ``visualization.rate`` > 0."""
+
+    name: str
+    type: str          # "pkg/msg/Type"
+    publisher: str     # node name
+    rate: str          # PER_STEP, PER_CYCLE, PERIODIC, VISUAL or ONCE
+    readers: str       # who reads it (documentation)
+    depth: int = GRAPH_HISTORY_DEPTH
+    visual: bool = False
+    rate_text: str = ""  # README wording of the rate, when the constant is not enough
+
+    def qos(self):
+        return graph_qos(self.depth)
+
+
+#: What the graph publishes, node by node: the one table that the nodes' publishers
+#: (:func:`create_table_publisher`), the recorder's default topics and ready gate, the start-up
+#: gates (:func:`startup_topics`) and the README's graph table are made from. A node can publish
+#: only a topic listed here; ``tests/test_graph_topics.py`` compares it with the live graph.
+PUBLISHED = (
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "plant", PER_STEP, "all (sim time)"),
+    Topic(EXO_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP, "inner loop"),
+    Topic(PATIENT_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP,
+          "outer loop, inner loop"),
+    Topic(INTERACTION, "ulpes_msgs/msg/Interaction", "plant", PER_STEP, "outer loop"),
+    Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "plant", PERIODIC, "run_sim, tools",
+          rate_text="once per sim second (`diagnostics.period`)"),
+    Topic(ROBOT_DESCRIPTION, "std_msgs/msg/String", "plant", ONCE, "viewers", depth=1,
+          visual=True),
+    Topic(TF_STATIC, "tf2_msgs/msg/TFMessage", "plant", ONCE, "viewers", depth=1, visual=True),
+    Topic(TF, "tf2_msgs/msg/TFMessage", "plant", VISUAL, "viewers", depth=100, visual=True),
+    Topic(VISUALIZATION_MARKERS, "visualization_msgs/msg/MarkerArray", "plant", VISUAL,
+          "viewers", depth=100, visual=True),
+    Topic(ASSIST_REFERENCE, "ulpes_msgs/msg/AssistReference", "outer_loop", PER_STEP,
+          "inner loop, plant (patient model)"),
+    Topic(CYCLE_REPORT, "ulpes_msgs/msg/CycleReport", "outer_loop", PER_CYCLE, "recorder"),
+    Topic(PATH_MARKERS, "visualization_msgs/msg/MarkerArray", "outer_loop", ONCE, "viewers",
+          depth=1, rate_text="at start and every cycle end"),
+    Topic(TORQUE_COMMAND, "ulpes_msgs/msg/JointTorqueCommand", "inner_loop", PER_STEP, "plant"),
+    Topic(INNER_STATE, "ulpes_msgs/msg/InnerLoopState", "inner_loop", PER_STEP, "recorder"),
+    Topic(RECORDER_READY, "std_msgs/msg/Empty", "recorder", ONCE, "plant (start-up gate)",
+          depth=1),
+)
+TOPICS = {t.name: t for t in PUBLISHED}
+
+#: What each node subscribes to (beyond /clock and parameter services); the start-up gates
+#: wait for the publishers of these that run.
+SUBSCRIBED = {
+    "plant": (TORQUE_COMMAND, ASSIST_REFERENCE),
+    "outer_loop": (PATIENT_JOINT_STATES, INTERACTION),
+    "inner_loop": (EXO_JOINT_STATES, PATIENT_JOINT_STATES, ASSIST_REFERENCE),
+}
+#: Topics the plant's display parameters switch on.
+_DISPLAY = (ROBOT_DESCRIPTION, TF_STATIC, TF, VISUALIZATION_MARKERS, PATH_MARKERS)
+
+#: Every topic of the graph with its type (what the recorder subscribes to from the start):
+#: the table but the recorder's own, and /rosout (every node's log).
+GRAPH_TOPICS = {**{t.name: t.type for t in PUBLISHED if t.publisher != "recorder"},
+                ROSOUT: "rcl_interfaces/msg/Log"}
+#: The display-only topics (a subset of GRAPH_TOPICS: description, frames, markers, path).
+VISUALIZATION_TOPICS = {name: TOPICS[name].type for name in _DISPLAY}
+
+
+def published_topics(nodes, visualization: bool = True) -> tuple[Topic, ...]:
+    """The table's topics that ``nodes`` publish (the visual ones only with ``visualization``)."""
+    nodes = set(nodes)
+    return tuple(t for t in PUBLISHED if t.publisher in nodes and (visualization or not t.visual))
+
+
+def recorder_ready_topics(nodes, visualization: bool = True, recorded=None) -> list[str]:
+    """What the recorder must have matched before it offers :data:`RECORDER_READY`: every topic
+    the other running ``nodes`` publish (for this visualisation setting) that it records
+    (``recorded``: names, None = all). A volatile or short-lived publisher's messages sent before
+    the match would otherwise be missing from the bag."""
+    wanted = None if recorded is None else set(recorded)
+    return [t.name for t in published_topics(set(nodes) - {"recorder"}, visualization)
+            if wanted is None or t.name in wanted]
+
+
+def startup_topics(node: str, nodes, record: bool) -> list[str]:
+    """The topics ``node`` waits for publishers of before its first step (the plant) or answer
+    (the others): its inputs published by another running node that is not the plant (the plant
+    is the one that starts the step), plus, for the plant of a recorded run, the recorder's
+    ready topic."""
+    running = set(nodes)
+    found = [t for t in SUBSCRIBED.get(node, ())
+             if TOPICS[t].publisher in running and TOPICS[t].publisher not in (node, "plant")]
+    if node == "plant" and record:
+        found.append(RECORDER_READY)
+    return found
 
 
 def graph_qos(depth: int = GRAPH_HISTORY_DEPTH):
@@ -113,6 +195,18 @@ def create_graph_publisher(node, msg_type, topic: str, qos=None):
     return node.create_publisher(
         msg_type, topic, graph_qos() if qos is None else qos,
         event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+
+def create_table_publisher(node, msg_type, topic: str):
+    """The publisher of a topic of :data:`PUBLISHED`, with the table's QoS (see
+    :func:`create_graph_publisher`). A topic missing from the table is refused: every gate and
+    document made from the table would miss it."""
+    spec = TOPICS.get(topic)
+    if spec is None:
+        raise KeyError(f"{topic} is not in ulpes_common.topics.PUBLISHED: add it there (name, "
+                       "type, publisher, rate) so that the recorder's ready gate, the start-up "
+                       "gates and the README's graph table know it")
+    return create_graph_publisher(node, msg_type, topic, spec.qos())
 
 
 def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, raw: bool = False):

@@ -56,8 +56,7 @@ class InnerLoopNode(Node):
             fail(self, exc)
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._started = False
-        qos = topics.graph_qos()
-        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
+        pub, sub = topics.create_table_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("exo", "patient", "reference"))
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
         subs = {}
@@ -71,8 +70,8 @@ class InnerLoopNode(Node):
                 raw=True)
         self._sub_reference = subs["reference"]
         # Writers after readers: whoever sees our command writer has our readers too.
-        self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE, qos)
-        self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND, qos)
+        self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE)
+        self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND)
         self._writers = {topics.TORQUE_COMMAND: self._pub_command,
                          topics.INNER_STATE: self._pub_state}
         # Until the first answer: retry while the start-up condition is not met (no input

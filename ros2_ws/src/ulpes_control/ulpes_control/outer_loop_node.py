@@ -36,8 +36,7 @@ class OuterLoopNode(Node):
             self.controller = OuterLoopController({s.name: p[s.name] for s in OUTER_LOOP_PARAMS})
         except ValueError as exc:
             fail(self, exc)
-        qos = topics.graph_qos()
-        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
+        pub, sub = topics.create_table_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("patient", "interaction"))
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
         for name, msg_type, topic, decode in (
@@ -48,8 +47,8 @@ class OuterLoopNode(Node):
                 topics.subscription_qos(topic=topic),
                 raw=True)
         # Writers after readers: whoever sees our reference writer has our readers too.
-        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT, qos)
-        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE, qos)
+        self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT)
+        self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE)
         self._writers = {topics.ASSIST_REFERENCE: self._pub_reference,
                          topics.CYCLE_REPORT: self._pub_cycle}
         # Before the first answer our writers must match every reader (volatile readers get
@@ -62,7 +61,7 @@ class OuterLoopNode(Node):
         self._reference_msg = AssistReference()  # refilled each step
         # The desired path (3.1) for viewers: once (transient-local) and again at every cycle
         # end, so a player that seeks into a recording shows it again within one cycle.
-        self._pub_path = pub(self, MarkerArray, topics.PATH_MARKERS, topics.graph_qos(depth=1))
+        self._pub_path = pub(self, MarkerArray, topics.PATH_MARKERS)
         self._path_marker = MarkerSpec("desired_path", 0, LINE_STRIP, (0.004, 0.0, 0.0),
                                        (0.1, 0.75, 0.2, 0.8))
         self._path_marker.points = [(x, y, 0.0) for x, y in

@@ -296,7 +296,17 @@ def test_sigkill_leaves_all_but_the_last_chunk(tmp_path, start_recorder, ros_nod
         sent_msgs.append(m)
         if k % 100 == 0:
             time.sleep(0.005)
-    time.sleep(1.5)  # the writer thread is idle again: only the open chunk is in memory
+    # Kill once the recorder has written every complete chunk of what we sent (each chunk is
+    # flushed to the OS when it closes): what is on disk then is all but the open chunk.
+    def lost_bytes() -> int:
+        try:
+            n = sum(1 for _ in Bag(bag_dir).raw_messages([INTERACTION_TOPIC]))
+        except Exception:  # the file may end inside a record being written: read it again
+            return 1 << 62
+        return sum(31 + len(w) - 8 for w in sent[n:])
+
+    bound = chunk_size + 31 + max(len(w) for w in sent)
+    _wait_for(lambda: lost_bytes() <= bound, 30, "the recorder to write all but one chunk")
     os.killpg(rec.proc.pid, signal.SIGKILL)
     rec.proc.wait(10)
 
@@ -313,7 +323,7 @@ def test_sigkill_leaves_all_but_the_last_chunk(tmp_path, start_recorder, ros_nod
     # ... and what was lost fits in one chunk (message record = 31 bytes + payload, and the
     # payload is at least rclpy's serialization minus its 8 bytes of padding).
     lost = sum(31 + len(w) - 8 for w in sent[len(got):])
-    assert lost <= chunk_size + 31 + max(len(w) for w in sent)
+    assert lost <= bound
     assert bag.columns([INTERACTION_TOPIC])[INTERACTION_TOPIC]["header.stamp"][-1] == \
         (len(got) - 1) / 1000
 

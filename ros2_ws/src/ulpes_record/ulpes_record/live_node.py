@@ -35,6 +35,7 @@ from ulpes_common.ros_params import declare_parameters, fail
 
 from .bag_sink import STAMP_CLOCK, STAMP_HEADER, leading_time_ns, stamp_rule
 from .bag_writer import DefinitionNotFoundError, message_definition
+from .topic_entries import DEFAULT_TOPICS, message_class, parse_topic_entry
 
 #: Published once and latched: never decimated, replayed to late clients.
 LATCHED_TOPICS = (graph.ROBOT_DESCRIPTION, graph.TF_STATIC, graph.PATH_MARKERS)
@@ -151,8 +152,6 @@ class LiveView(Node):
 
     def __init__(self):
         super().__init__("live")
-        from .recorder_node import DEFAULT_TOPICS, message_class, parse_topic_entry
-
         specs = live_parameters(8765) + (
             ParamSpec("live.topics", list(DEFAULT_TOPICS), "topics to serve, each "
                       "'/name:pkg/msg/Type'"),)

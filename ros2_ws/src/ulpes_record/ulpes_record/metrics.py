@@ -36,6 +36,7 @@ import numpy as np
 from ulpes_common import topics as graph
 
 from .bag_reader import Bag, open_bag
+from .bag_sink import STAMP_LATEST_CLOCK, stamp_rule
 
 JOINTS = ("shoulder", "elbow")
 DEFAULT_SETTLING_TIME = 0.5
@@ -262,6 +263,15 @@ def compute_metrics(bag_path: str | Path | Bag) -> dict[str, Any]:
     m["missing_steps"] = missing_steps(bag, step)
     m["message_counts"] = {name: info.count for name, info in sorted(bag.topics.items())
                            if name not in UNSTEADY_TOPICS}
+    # When each stamped topic's recording began (its first header stamp, sim time): 0 for the
+    # graph's own per-step topics; later for a topic found by discovery (a client's), whose
+    # earlier messages are not in the bag. A topic without a stamp is logged at the latest
+    # /clock on arrival, which depends on timing: it is left out.
+    m["first_stamps"] = {}
+    for name, info in sorted(bag.topics.items()):
+        span = bag.time_range_ns(name) if name not in UNSTEADY_TOPICS else None
+        if span and stamp_rule(info.type, info.definition) != STAMP_LATEST_CLOCK:
+            m["first_stamps"][name] = span[0] * 1e-9
     return _clean(m)
 
 

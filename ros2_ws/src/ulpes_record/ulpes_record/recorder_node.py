@@ -19,7 +19,6 @@ A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing
 """
 from __future__ import annotations
 
-import importlib
 import json
 import signal
 import sys
@@ -53,20 +52,18 @@ from .bag_writer import (
     BagExistsError,
     BagWriter,
     DefinitionNotFoundError,
-    full_type_name,
     message_definition,
     qos_profile_dict,
 )
 from .live_node import live_parameters, start_live_server
-
-#: ``/topic:pkg/msg/Type`` entries of the graph contract, subscribed before anything publishes.
-DEFAULT_TOPICS = tuple(f"{name}:{type_name}" for name, type_name in
-                       {**graph.GRAPH_TOPICS, **graph.VISUALIZATION_TOPICS}.items())
+from .topic_entries import DEFAULT_TOPICS, message_class, parse_topic_entry
 
 #: Before these all have matched publishers the graph must not start: what the graph publishes
 #: before the recorder matched it is lost once it falls out of the publishers' history (or, for a
-#: short run, when the publisher exits). /rosout is left out (every node publishes it).
-READY_TOPICS = tuple(name for name in graph.GRAPH_TOPICS if name != graph.ROSOUT)
+#: short run, when the publisher exits). The default is every topic of the graph's table
+#: (``topics.recorder_ready_topics``); run_sim names those of the nodes and display settings of
+#: its run. Only topics the recorder records count (``record.topics``).
+READY_TOPICS = tuple(graph.recorder_ready_topics(("plant", "outer_loop", "inner_loop")))
 
 PARAMETERS = (
     ParamSpec("bag.output_dir", "", "bag folder to create (must not hold a bag); empty: "
@@ -85,7 +82,7 @@ PARAMETERS = (
     ParamSpec("ready.wait_for_topics", list(READY_TOPICS), "topics that must each have a "
               "publisher, every one of them matched by our subscription, before `ready.topic` is "
               "offered", ""),
-    ParamSpec("ready.topic", "/ulpes/recorder/ready", "std_msgs/msg/Empty publisher created "
+    ParamSpec("ready.topic", graph.RECORDER_READY, "std_msgs/msg/Empty publisher created "
               "when the recorder is ready: a node can wait for it before its first step (no "
               "message lost to slow discovery); empty: none", ""),
     # The live view (run_sim --live) served from here, where every message already arrives:
@@ -106,20 +103,6 @@ _READY_PERIOD = 0.05   # s (wall) between checks of the ready condition
 _DRAIN_IDLE = 0.2      # s without a message that means "middleware queues are empty"
 _DRAIN_MAX = 5.0       # s: give up draining after this long (a graph still publishing)
 _INFINITE_NS = 2147483647 * 1_000_000_000  # Fast DDS reports "infinite" as 2^31-1 s + ...
-
-
-def parse_topic_entry(entry: str) -> tuple[str, str | None]:
-    """``'/a/b:pkg/msg/T'`` -> (``'/a/b'``, ``'pkg/msg/T'``); ``'/a/b'`` -> (``'/a/b'``, None)."""
-    name, _, type_name = entry.strip().partition(":")
-    if not name.startswith("/"):
-        raise ValueError(f"topic {name!r} must be an absolute name")
-    return name, (full_type_name(type_name.strip()) if type_name.strip() else None)
-
-
-def message_class(type_name: str):
-    """The generated Python class of ``pkg/msg/Type`` (no rosidl_runtime_py in the wheels)."""
-    pkg, ns, name = full_type_name(type_name).split("/")
-    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
 
 
 def _duration_dict(duration) -> dict:
@@ -220,6 +203,10 @@ class Recorder(Node):
         self._discover()
         self._ready_publisher = None
         self._ready_timer = None
+        self._ready_topics = self.ready_topics()
+        skipped = [t for t in p["ready.wait_for_topics"] if t and t not in self._ready_topics]
+        if skipped:
+            self.get_logger().info(f"ready gate: not waiting for {skipped} (not recorded)")
         if p["ready.topic"]:
             self._ready_timer = self.create_timer(_READY_PERIOD, self._check_ready,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -320,10 +307,16 @@ class Recorder(Node):
             self._subscribe(rec, profiles)
 
     # --- readiness -----------------------------------------------------------------------------
+    def ready_topics(self) -> list[str]:
+        """The topics of ``ready.wait_for_topics`` that we record (one we do not record cannot be
+        lost from the bag)."""
+        wanted = set(self._recordings) | set(self._pending)
+        return [t for t in self._params["ready.wait_for_topics"] if t and t in wanted]
+
     def unmatched_topics(self) -> list[str]:
-        """Topics of ``ready.wait_for_topics`` without a publisher, or with one we do not match."""
+        """Topics of :meth:`ready_topics` without a publisher, or with one we do not match."""
         missing = []
-        for topic in self._params["ready.wait_for_topics"]:
+        for topic in self._ready_topics:
             rec = self._recordings.get(topic)
             publishers = self.count_publishers(topic)
             if rec is None or publishers == 0:
@@ -344,8 +337,7 @@ class Recorder(Node):
                                                              self._params["ready.topic"], qos)
         self._ready_publisher.publish(Empty())
         self._ready_timer.cancel()
-        waited = len(self._params["ready.wait_for_topics"])
-        self.get_logger().info(f"ready: every publisher of {waited} "
+        self.get_logger().info(f"ready: every publisher of {len(self._ready_topics)} "
                                f"topics matched; offering {self._params['ready.topic']}")
 
     # --- shutdown ----------------------------------------------------------------------------

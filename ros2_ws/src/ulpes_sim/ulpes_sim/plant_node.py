@@ -108,13 +108,13 @@ class PlantNode(Node):
                           else None)
         self._diag_every = max(1, int(round(p["diagnostics.period"] / self.plant.dt)))
 
-        qos, sub_qos = topics.graph_qos(), topics.subscription_qos()
-        pub, sub = topics.create_graph_publisher, topics.create_graph_subscription
-        self._pub_clock = pub(self, ClockMsg, topics.CLOCK, qos)
-        self._pub_exo = pub(self, JointState, topics.EXO_JOINT_STATES, qos)
-        self._pub_patient = pub(self, JointState, topics.PATIENT_JOINT_STATES, qos)
-        self._pub_interaction = pub(self, Interaction, topics.INTERACTION, qos)
-        self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS, qos)
+        sub_qos = topics.subscription_qos()
+        pub, sub = topics.create_table_publisher, topics.create_graph_subscription
+        self._pub_clock = pub(self, ClockMsg, topics.CLOCK)
+        self._pub_exo = pub(self, JointState, topics.EXO_JOINT_STATES)
+        self._pub_patient = pub(self, JointState, topics.PATIENT_JOINT_STATES)
+        self._pub_interaction = pub(self, Interaction, topics.INTERACTION)
+        self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS)
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire);
         # bytes that are no JointTorqueCommand count as a rejected command.
         self._sub_command = sub(self, JointTorqueCommand, topics.TORQUE_COMMAND,
@@ -246,9 +246,8 @@ class PlantNode(Node):
         self._running = False
         self._publish_state()  # the final state, so every listener sees t_end
         self._publish_diagnostics()
-        # Data leaves at publish(); a short linger lets DDS finish any resend before the writers
-        # go. (Not wait_for_all_acked(): Fast DDS learns of acks at its heartbeat period, ~3 s.)
-        time.sleep(0.2)
+        # request_shutdown waits until every reader acknowledged these before the writers go
+        # (per-node; the one-process host does the same once the others have answered).
         wall = time.monotonic() - (self._t_run_wall or self._t_start_wall)
         sim = self._step * self.plant.dt
         if code:

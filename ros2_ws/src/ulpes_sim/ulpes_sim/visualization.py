@@ -19,7 +19,6 @@ still gets the first ones; a volatile subscriber (the ROS default) matches them 
 from __future__ import annotations
 
 from geometry_msgs.msg import TransformStamped
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
@@ -38,15 +37,9 @@ VISUALIZATION_PARAMS = (
 )
 
 
-def _qos(depth: int) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _publisher(node, msg_type, topic: str, depth: int):
-    # The graph's one endpoint helper (no default QoS-event handlers, ros2/rmw_fastrtps#890).
-    return topics.create_graph_publisher(node, msg_type, topic, _qos(depth))
+def _publisher(node, msg_type, topic: str):
+    # QoS from the graph's topic table (ulpes_common.topics.PUBLISHED).
+    return topics.create_table_publisher(node, msg_type, topic)
 
 
 def _fill_transform(msg: TransformStamped, t: visual.Transform) -> None:
@@ -71,9 +64,9 @@ class PlantVisualization:
         n_trail = int(round(params["visualization.trail_duration"] / (self._every * plant.dt)))
         self._trail = visual.Trail(n_trail) if n_trail >= 2 else None
 
-        latched = _publisher(node, String, topics.ROBOT_DESCRIPTION, 1)
+        latched = _publisher(node, String, topics.ROBOT_DESCRIPTION)
         latched.publish(String(data=visual.robot_description(self._exo_l, self._pat_l)))
-        static = _publisher(node, TFMessage, topics.TF_STATIC, 1)
+        static = _publisher(node, TFMessage, topics.TF_STATIC)
         msgs = []
         for t in visual.static_transforms(self._exo_l, self._pat_l):
             m = TransformStamped()
@@ -81,8 +74,8 @@ class PlantVisualization:
             msgs.append(m)
         static.publish(TFMessage(transforms=msgs))
         self._keep = (latched, static)  # a transient-local publisher must live to serve
-        self._pub_tf = _publisher(node, TFMessage, topics.TF, 100)
-        self._pub_markers = _publisher(node, MarkerArray, topics.VISUALIZATION_MARKERS, 100)
+        self._pub_tf = _publisher(node, TFMessage, topics.TF)
+        self._pub_markers = _publisher(node, MarkerArray, topics.VISUALIZATION_MARKERS)
 
         self._tf = TFMessage(transforms=[TransformStamped() for _ in range(4)])
         V = visual
