@@ -1,7 +1,9 @@
 """bench_cdr: what a per-step message costs published as an rclpy message object and as the CDR
 bytes of :mod:`ulpes_common.cdr_messages`, per message type.
 
-Columns, in µs per message (median of ``--repeat`` runs of ``--count`` messages):
+Columns, in µs per message (median of ``--repeat`` runs of ``--count`` messages), of the process's
+CPU time by default (``--clock cpu``: all its threads, Fast DDS's included; on a shared machine
+far steadier than wall time, ``--clock wall``, which also counts the time others had the core):
 
 * ``encode``: the encoder alone (``cdr_messages``; bytes from the per-step values);
 * ``fill``: refilling the rclpy message object from the same values, as the nodes do today;
@@ -126,17 +128,10 @@ def cases() -> list[Case]:
     ]
 
 
-def _per_call_us(run, count: int, repeat: int) -> float:
-    """Median over ``repeat`` runs of ``run(count)``'s wall time per call, µs."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        run(count)
-        times.append((time.perf_counter() - t0) / count * 1e6)
-    return statistics.median(times)
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
 
 
-def measure(case: Case, node, executor, count: int, repeat: int) -> dict:
+def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "cpu") -> dict:
     """The columns of one message type (see the module docstring)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -148,6 +143,16 @@ def measure(case: Case, node, executor, count: int, repeat: int) -> dict:
     lonely = node.create_publisher(case.msg_type, f"/bench_cdr/none/{case.name}", graph_qos())
     watched = node.create_publisher(case.msg_type, f"/bench_cdr/one/{case.name}", graph_qos())
     received = [0]
+    now = CLOCKS[clock]
+
+    def per_call_us(run, n: int) -> float:
+        """Median over ``repeat`` runs of ``run(n)``'s time per call, µs."""
+        times = []
+        for _ in range(repeat):
+            t0 = now()
+            run(n)
+            times.append((now() - t0) / n * 1e6)
+        return statistics.median(times)
 
     def on_bytes(_data: bytes) -> None:
         received[0] += 1
@@ -191,12 +196,12 @@ def measure(case: Case, node, executor, count: int, repeat: int) -> dict:
         return run
 
     row = {"message": case.name, "bytes": len(data),
-           "encode": _per_call_us(encode, count * 4, repeat),
-           "fill": _per_call_us(fill, count, repeat),
-           "msg/none": _per_call_us(publish(lonely, msg), count, repeat),
-           "bytes/none": _per_call_us(publish(lonely, data), count, repeat),
-           "msg/1 raw": _per_call_us(delivered(msg), count, repeat),
-           "bytes/1 raw": _per_call_us(delivered(data), count, repeat)}
+           "encode": per_call_us(encode, count * 4),
+           "fill": per_call_us(fill, count),
+           "msg/none": per_call_us(publish(lonely, msg), count),
+           "bytes/none": per_call_us(publish(lonely, data), count),
+           "msg/1 raw": per_call_us(delivered(msg), count),
+           "bytes/1 raw": per_call_us(delivered(data), count)}
     row["saved"] = row["fill"] + row["msg/1 raw"] - row["encode"] - row["bytes/1 raw"]
     node.destroy_subscription(sub)
     node.destroy_publisher(watched)
@@ -227,6 +232,8 @@ def parse_args(argv=None):
         "in-process subscriber), and of the encoding alone.")
     ap.add_argument("--count", type=int, default=5000, help="messages per run (default 5000)")
     ap.add_argument("--repeat", type=int, default=5, help="runs per figure, median (default 5)")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
+                    help="cpu: the process's CPU time (default); wall: elapsed time")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows to this file")
     return ap.parse_args(argv)
 
@@ -241,8 +248,8 @@ def main(argv=None) -> int:
     from ulpes_bringup.bench import load_line
     from ulpes_bringup.domains import reserve_domain
 
-    print(f"bench_cdr: {args.count} messages x {args.repeat} runs per figure, µs per message; "
-          f"{load_line()}", flush=True)
+    print(f"bench_cdr: {args.count} messages x {args.repeat} runs per figure, µs per message "
+          f"({args.clock} time); {load_line()}", flush=True)
     with reserve_domain(wait=30.0) as domain:
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=domain.domain)
@@ -252,7 +259,7 @@ def main(argv=None) -> int:
         rows = []
         try:
             for case in cases():
-                rows.append(measure(case, node, executor, args.count, args.repeat))
+                rows.append(measure(case, node, executor, args.count, args.repeat, args.clock))
                 print(format_table(rows).splitlines()[-1], flush=True)
         finally:
             executor.shutdown()
