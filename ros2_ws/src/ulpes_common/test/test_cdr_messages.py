@@ -3,14 +3,16 @@
 The reference is rclpy's own serializer, with two quirks it has (seen with rclpy 7.1.6 / Fast CDR
 2 here) that the comparison allows for and nothing else:
 
-* alignment padding is not written: those bytes are whatever the buffer held (here zero). Every
-  byte where rclpy's output differs from ours must be zero in ours and be ignored by rclpy's
-  deserializer (set to 0xA5, the message reads back the same): padding, not content.
+* alignment padding is skipped, not written: those bytes are whatever the buffer held before
+  (often zero, sometimes bytes of an earlier message; also in what a typed publisher sends).
+  Every byte where rclpy's output differs from ours must be zero in ours and be ignored by
+  rclpy's deserializer (set to 0xA5, the message reads back the same): padding, not content.
 * ``serialize_message`` sizes its buffer with Fast CDR's size calculator, which aligns the
   elements of a float64[] to 8 even when the sequence is empty (the serializer does not), and
-  returns the whole buffer: 0–4 uninitialised bytes more per empty float64[]
-  (:func:`_rclpy_joint_state_size`); a message without sequences comes out exact. What a
-  subscriber receives is exact: the integration test compares wire bytes, length included.
+  returns the whole buffer: 0–4 uninitialised bytes more per empty float64[], so up to 12 for a
+  JointState (:func:`_rclpy_joint_state_size`); a message without sequences comes out exact.
+  What a subscriber receives is exact: the integration test compares wire bytes, length
+  included.
 """
 from __future__ import annotations
 
@@ -117,8 +119,10 @@ def _rclpy_joint_state_size(frame_id: str, names, lengths) -> int:
     def align(offset, n):
         return offset + -offset % n
     o = 8  # stamp
-    for s in (frame_id, None, *names):
-        o = align(o, 4) + 4 + (len(s.encode()) + 1 if s is not None else 0)  # None: name count
+    o = align(o, 4) + 4 + len(frame_id.encode()) + 1
+    o = align(o, 4) + 4  # number of names
+    for name in names:
+        o = align(o, 4) + 4 + len(name.encode()) + 1
     for count in lengths:
         o = align(align(o, 4) + 4, 8) + 8 * count
     return 4 + o
@@ -231,8 +235,8 @@ def test_interaction_matches_rclpy_and_wire():
     for _ in range(N):
         frame_id, ns = rng.choice(STRINGS), _stamp(rng)
         tau_a, tau_p, tremor, tau_m = _pair(rng), _pair(rng), _pair(rng), _pair(rng)
-        endpoint, k_m, accepted = (_float(rng), _float(rng), _float(rng)), _float(rng), \
-            rng.random() < 0.5
+        endpoint = (_float(rng), _float(rng), _float(rng))
+        k_m, accepted = _float(rng), rng.random() < 0.5
         ours = encoders[frame_id].encode(ns, tau_a, tau_p, tremor, endpoint, tau_m, k_m, accepted)
         msg = Interaction(assist_torque=tau_a, muscle_torque=tau_p, tremor_torque=tremor,
                           motor_torque=tau_m, movement_capability=k_m, command_accepted=accepted)
