@@ -3,8 +3,8 @@
 The reference is rclpy's own serializer, with two quirks it has (seen with rclpy 7.1.6 / Fast CDR
 2 here) that the comparison allows for and nothing else:
 
-* alignment padding is skipped, not written: those bytes are whatever the buffer held before
-  (often zero, sometimes bytes of an earlier message; also in what a typed publisher sends).
+* alignment padding is skipped, not written: those bytes are whatever the buffer held (often
+  zero, sometimes leftovers, e.g. of an earlier message; a typed publisher sends them too).
   Every byte where rclpy's output differs from ours must be zero in ours and be ignored by
   rclpy's deserializer (set to 0xA5, the message reads back the same): padding, not content.
 * ``serialize_message`` sizes its buffer with Fast CDR's size calculator, which aligns the
