@@ -177,3 +177,66 @@ def test_bench_graph_prints_and_writes_the_table(tmp_path):
     assert rows[0]["ratio_to_direct"] == 1.0
     for line in ("direct", "one-process", "per-node", "RTF", "µs/step"):
         assert line in res.stdout
+
+
+_OUTSIDE = r'''
+import sys, time, rclpy
+from rclpy.duration import Duration
+from std_msgs.msg import String
+from ulpes_msgs.msg import InnerLoopState
+rclpy.init()
+node = rclpy.create_node("outside_client")
+# Tutorial-style publishers: one on a topic of the graph (the inner loop publishes it too), one
+# on a topic of its own.
+state = node.create_publisher(InnerLoopState, "/ulpes/inner/state", 10)
+notes = node.create_publisher(String, "/outside/notes", 10)
+deadline = time.monotonic() + 60
+while (state.get_subscription_count() == 0 or notes.get_subscription_count() == 0) \
+        and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for k in range(30):
+    msg = InnerLoopState(law="outside")
+    msg.header.stamp.sec = 1000 + k
+    state.publish(msg)
+    notes.publish(String(data=f"note {k}"))
+for pub in (state, notes):
+    pub.wait_for_all_acked(Duration(seconds=10))
+print("sent and acknowledged", flush=True)
+rclpy.shutdown()
+'''
+
+
+def test_an_outside_publisher_on_a_recorded_topic_is_in_the_one_process_bag(processes,
+                                                                            tmp_path):
+    """The hosted recorder takes the graph's own per-step messages at their publishers; what a
+    process outside the graph publishes, on a topic of the graph or a new one, is recorded too,
+    and nothing twice."""
+    out = tmp_path / "outside"
+    env = _env(51)
+    run = _start(out, env, "one-process", 60.0)
+    try:
+        _wait_for_sim_time(out / "logs" / "graph.log", 1.0)
+        client = processes.start([sys.executable, "-c", _OUTSIDE], env)
+        log, _ = client.communicate(timeout=90)
+        assert "sent and acknowledged" in log, log
+        os.killpg(run.pid, signal.SIGINT)
+        log = _finish(run, 60)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+    assert run.returncode == 130, log
+    graph_log = (out / "logs" / "graph.log").read_text()
+    assert "/ulpes/inner/state: a publisher outside this process" in graph_log
+    cols = _columns(out / "bag", ["/ulpes/inner/state", "/ulpes/exo/joint_states",
+                                  "/outside/notes"])
+    stamps = cols["/ulpes/inner/state"]["header.stamp"]
+    laws = list(cols["/ulpes/inner/state"]["law"])
+    outside = [s for s, law in zip(stamps, laws, strict=True) if law == "outside"]
+    ours = np.asarray([s for s, law in zip(stamps, laws, strict=True) if law != "outside"])
+    assert outside == [1000.0 + k for k in range(30)]
+    # ours: every step once, none lost or doubled by the second way in
+    n = len(cols["/ulpes/exo/joint_states"]["header.stamp"])
+    assert abs(len(ours) - n) <= 1 and len(set(ours.tolist())) == len(ours)
+    assert np.array_equal(np.round(ours * 1e9).astype(np.int64),
+                          np.arange(len(ours), dtype=np.int64) * 1_000_000)
+    assert list(cols["/outside/notes"]["data"]) == [f"note {k}" for k in range(30)]

@@ -87,11 +87,14 @@ def test_the_table_is_what_the_nodes_publish(processes, ros_env, tmp_path):
 
 
 def _stamps(bag, topic: str) -> np.ndarray:
-    """Log times of a topic's messages in ms (sim time: the header stamp, or /clock)."""
+    """A topic's message stamps in ms: its header stamp (/clock: the clock; /tf, markers: the
+    first element's), else its log time (header-less: the latest /clock when it arrived)."""
     from ulpes_record.bag_reader import Bag
 
     cols = Bag(bag).columns([topic]).get(topic) or {}
-    return np.round(np.asarray(cols.get("log_time", [])) * 1e3).astype(int)
+    stamped = [k for k in cols if k in ("header.stamp", "clock") or k.endswith("[0].header.stamp")]
+    values = cols[stamped[0]] if stamped else cols.get("log_time", [])
+    return np.round(np.asarray(values) * 1e3).astype(int)
 
 
 def test_a_recorder_started_last_and_slowed_records_every_topic_from_step_0(

@@ -16,6 +16,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>domain_coordinator</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>ulpes_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

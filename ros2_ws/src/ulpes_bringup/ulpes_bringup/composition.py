@@ -100,6 +100,11 @@ class Host:
             self._done.set_result(signum)
 
     def create(self) -> None:
+        # A hosted recorder takes the graph's raw topics at their publishers (topics.
+        # add_local_tap) instead of through one more DDS reader per topic.
+        if "recorder" in self.names:
+            from ulpes_common import topics
+            topics.enable_local_taps()
         for name in self.names:
             try:
                 self.nodes[name] = node_class(name)()
@@ -113,10 +118,43 @@ class Host:
                 report(name, EXIT_NODE_FAILED, f"could not be created: {type(exc).__name__}: {exc}")
                 raise SystemExit(EXIT_NODE_FAILED) from None
 
+    def share_time_source(self) -> None:
+        """One sim-time source for the process: the hosted plant's /clock publications set the
+        ROS clock of every hosted node on sim time, in place of rclpy's one TimeSource and typed
+        /clock reader per node (each reader costs a delivery, a take and rclpy's message
+        conversion per step). The plant still publishes /clock for everyone outside."""
+        from rclpy.clock import ClockType
+        from rclpy.time import Time
+
+        plant = self.nodes.get("plant")
+        if plant is None:
+            return
+        clocks = []
+        for node in self.nodes.values():
+            source = node._time_source  # rclpy has no public way to share one; see docstring
+            if not source.ros_time_is_active:
+                continue
+            if source._clock_sub is not None:
+                node.destroy_subscription(source._clock_sub)
+                source._clock_sub = None
+            clocks.append(node.get_clock())
+        if not clocks:
+            return
+        ros_time = ClockType.ROS_TIME
+
+        def set_sim_time(ns: int) -> None:
+            now = Time(nanoseconds=ns, clock_type=ros_time)
+            for clock in clocks:
+                clock.set_ros_time_override(now)
+
+        plant.clock_listeners.append(set_sim_time)
+        self.logger.info(f"one sim-time source for {len(clocks)} hosted node(s): the plant")
+
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             self.create()
+            self.share_time_source()
             from ulpes_common.node_runtime import make_executor
 
             plant = self.nodes.get("plant")

@@ -55,6 +55,7 @@ class Topic:
     depth: int = GRAPH_HISTORY_DEPTH
     visual: bool = False
     rate_text: str = ""  # README wording of the rate, when the constant is not enough
+    raw: bool = False  # its node publishes exact CDR bytes (ulpes_common.cdr_messages, markers)
 
     def qos(self):
         return graph_qos(self.depth)
@@ -65,11 +66,13 @@ class Topic:
 #: gates (:func:`startup_topics`) and the README's graph table are made from. A node can publish
 #: only a topic listed here; ``tests/test_graph_topics.py`` compares it with the live graph.
 PUBLISHED = (
-    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "plant", PER_STEP, "all (sim time)"),
-    Topic(EXO_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP, "inner loop"),
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "plant", PER_STEP, "all (sim time)", raw=True),
+    Topic(EXO_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP, "inner loop",
+          raw=True),
     Topic(PATIENT_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP,
-          "outer loop, inner loop"),
-    Topic(INTERACTION, "ulpes_msgs/msg/Interaction", "plant", PER_STEP, "outer loop"),
+          "outer loop, inner loop", raw=True),
+    Topic(INTERACTION, "ulpes_msgs/msg/Interaction", "plant", PER_STEP, "outer loop",
+          raw=True),
     Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "plant", PERIODIC, "run_sim, tools",
           rate_text="once per sim second (`diagnostics.period`)"),
     Topic(ROBOT_DESCRIPTION, "std_msgs/msg/String", "plant", ONCE, "viewers", depth=1,
@@ -77,14 +80,16 @@ PUBLISHED = (
     Topic(TF_STATIC, "tf2_msgs/msg/TFMessage", "plant", ONCE, "viewers", depth=1, visual=True),
     Topic(TF, "tf2_msgs/msg/TFMessage", "plant", VISUAL, "viewers", depth=100, visual=True),
     Topic(VISUALIZATION_MARKERS, "visualization_msgs/msg/MarkerArray", "plant", VISUAL,
-          "viewers", depth=100, visual=True),
+          "viewers", depth=100, visual=True, raw=True),
     Topic(ASSIST_REFERENCE, "ulpes_msgs/msg/AssistReference", "outer_loop", PER_STEP,
-          "inner loop, plant (patient model)"),
+          "inner loop, plant (patient model)", raw=True),
     Topic(CYCLE_REPORT, "ulpes_msgs/msg/CycleReport", "outer_loop", PER_CYCLE, "recorder"),
     Topic(PATH_MARKERS, "visualization_msgs/msg/MarkerArray", "outer_loop", ONCE, "viewers",
-          depth=1, rate_text="at start and every cycle end"),
-    Topic(TORQUE_COMMAND, "ulpes_msgs/msg/JointTorqueCommand", "inner_loop", PER_STEP, "plant"),
-    Topic(INNER_STATE, "ulpes_msgs/msg/InnerLoopState", "inner_loop", PER_STEP, "recorder"),
+          depth=1, rate_text="at start and every cycle end", raw=True),
+    Topic(TORQUE_COMMAND, "ulpes_msgs/msg/JointTorqueCommand", "inner_loop", PER_STEP, "plant",
+          raw=True),
+    Topic(INNER_STATE, "ulpes_msgs/msg/InnerLoopState", "inner_loop", PER_STEP, "recorder",
+          raw=True),
     Topic(RECORDER_READY, "std_msgs/msg/Empty", "recorder", ONCE, "plant (start-up gate)",
           depth=1),
 )
@@ -200,13 +205,82 @@ def create_graph_publisher(node, msg_type, topic: str, qos=None):
 def create_table_publisher(node, msg_type, topic: str):
     """The publisher of a topic of :data:`PUBLISHED`, with the table's QoS (see
     :func:`create_graph_publisher`). A topic missing from the table is refused: every gate and
-    document made from the table would miss it."""
+    document made from the table would miss it.
+
+    With local taps on (:func:`enable_local_taps`: the one-process graph) the publisher of a
+    ``raw`` topic also hands every payload it publishes to the process's taps."""
     spec = TOPICS.get(topic)
     if spec is None:
         raise KeyError(f"{topic} is not in ulpes_common.topics.PUBLISHED: add it there (name, "
                        "type, publisher, rate) so that the recorder's ready gate, the start-up "
                        "gates and the README's graph table know it")
-    return create_graph_publisher(node, msg_type, topic, spec.qos())
+    publisher = create_graph_publisher(node, msg_type, topic, spec.qos())
+    if _local is None or not spec.raw:
+        return publisher
+    _local.publishers.setdefault(topic, []).append((node.get_name(), node.get_namespace()))
+    return TappedPublisher(publisher, _local.taps.setdefault(topic, []))
+
+
+class TappedPublisher:
+    """A raw topic's publisher that also gives each payload to local listeners (the recorder
+    hosted in the same process takes the bytes at the source: no DDS reader, no delivery, no
+    take per message). Publishes CDR bytes only; anything else of rclpy's Publisher is the
+    wrapped one's."""
+
+    __slots__ = ("_publisher", "_taps", "publish")
+
+    def __init__(self, publisher, taps: list):
+        self._publisher, self._taps = publisher, taps
+        send = publisher.publish
+
+        def publish(data: bytes) -> None:
+            if type(data) is not bytes:
+                raise TypeError(f"{publisher.topic_name} is a raw topic: publish its CDR bytes "
+                                "(ulpes_common.cdr_messages), not a message object")
+            send(data)
+            for tap in taps:
+                tap(data)
+
+        self.publish = publish
+
+    def __getattr__(self, name):
+        return getattr(self._publisher, name)
+
+
+class _LocalTaps:
+    def __init__(self):
+        self.taps: dict[str, list] = {}        # topic -> callbacks(bytes)
+        self.publishers: dict[str, list] = {}  # topic -> [(node name, namespace)] tapped here
+
+
+_local: _LocalTaps | None = None
+
+
+def enable_local_taps() -> None:
+    """Turn local taps on for this process (before its nodes create their publishers)."""
+    global _local
+    if _local is None:
+        _local = _LocalTaps()
+
+
+def local_taps_enabled() -> bool:
+    return _local is not None
+
+
+def add_local_tap(topic: str, callback) -> bool:
+    """Have ``callback(cdr_bytes)`` called with every payload this process publishes on the raw
+    ``topic``, also by publishers created later. False when taps are off or the topic is not
+    raw (then subscribe as usual)."""
+    spec = TOPICS.get(topic)
+    if _local is None or spec is None or not spec.raw:
+        return False
+    _local.taps.setdefault(topic, []).append(callback)
+    return True
+
+
+def local_publishers(topic: str) -> list:
+    """(node name, namespace) of this process's tapped publishers of ``topic``."""
+    return list(_local.publishers.get(topic, ())) if _local is not None else []
 
 
 def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, raw: bool = False):

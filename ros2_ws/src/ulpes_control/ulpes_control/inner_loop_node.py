@@ -15,7 +15,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics, wire
+from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
@@ -81,9 +81,8 @@ class InnerLoopNode(Node):
         self._reference_publishers = CachedCount(
             lambda: self.count_publishers(topics.ASSIST_REFERENCE))
         self._last_answered = -1
-        # Per-step messages are allocated once and refilled (publish() serialises at once).
-        self._command_msg = JointTorqueCommand()
-        self._state_msg = InnerLoopState()
+        # Per-step messages as exact CDR bytes (ulpes_common.cdr_messages).
+        self._command_encoder = cdr_messages.JointTorqueCommandEncoder()
         self.get_logger().info(f"inner loop ready: law = {p['law']}")
 
     def _on_input(self, name: str, msg) -> None:
@@ -129,27 +128,12 @@ class InnerLoopNode(Node):
         out = self.controller.update(
             stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
             patient.velocity, ref.assist_torque if ref is not None else _ZERO)
-        cmd = self._command_msg
-        topics.ns_to_stamp(stamp, cmd.header.stamp)
-        cmd.effort = out.torque_saturated
-        self._pub_command.publish(cmd)
-        state = self._state_msg
-        topics.ns_to_stamp(stamp, state.header.stamp)
-        state.law = out.law
-        state.reference_position = out.reference_position
-        state.reference_velocity = out.reference_velocity
-        state.reference_acceleration = out.reference_acceleration
-        state.tracking_error = out.tracking_error
-        state.funnel_lower = out.funnel_lower
-        state.funnel_upper = out.funnel_upper
-        state.shifting = float(out.shifting)
-        state.auxiliary = out.auxiliary
-        state.lumped_estimate = out.lumped_estimate
-        state.adaptive_estimate = out.adaptive_estimate
-        state.torque_unsaturated = out.torque_unsaturated
-        state.torque_saturated = out.torque_saturated
-        state.funnel_violation = [bool(v) for v in out.funnel_violation]
-        self._pub_state.publish(state)
+        self._pub_command.publish(self._command_encoder.encode(stamp, out.torque_saturated))
+        self._pub_state.publish(cdr_messages.encode_inner_loop_state(
+            stamp, out.law, out.reference_position, out.reference_velocity,
+            out.reference_acceleration, out.tracking_error, out.funnel_lower, out.funnel_upper,
+            float(out.shifting), out.auxiliary, out.lumped_estimate, out.adaptive_estimate,
+            out.torque_unsaturated, out.torque_saturated, out.funnel_violation))
         self._last_answered = stamp
         inbox.discard_through(stamp)
 

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from ulpes_common import topics, wire
+from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
@@ -58,7 +58,8 @@ class OuterLoopNode(Node):
         self._interaction_publishers = CachedCount(
             lambda: self.count_publishers(topics.INTERACTION))
         self._last_answered = None  # stamp (ns) of the last step answered
-        self._reference_msg = AssistReference()  # refilled each step
+        # Per-step messages as exact CDR bytes (ulpes_common.cdr_messages).
+        self._reference_encoder = cdr_messages.AssistReferenceEncoder()
         # The desired path (3.1) for viewers: once (transient-local) and again at every cycle
         # end, so a player that seeks into a recording shows it again within one cycle.
         self._pub_path = pub(self, MarkerArray, topics.PATH_MARKERS)
@@ -99,18 +100,10 @@ class OuterLoopNode(Node):
             else:
                 self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
         out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
-        ref = self._reference_msg
-        topics.ns_to_stamp(stamp, ref.header.stamp)
-        ref.cycle = out.cycle
-        ref.cycle_duration = out.cycle_duration
-        ref.cycle_time = out.cycle_time
-        ref.endpoint_desired.x = float(out.endpoint_desired[0])
-        ref.endpoint_desired.y = float(out.endpoint_desired[1])
-        ref.position = out.position
-        ref.velocity = out.velocity
-        ref.acceleration = out.acceleration
-        ref.assist_torque = out.assist_torque
-        self._pub_reference.publish(ref)
+        self._pub_reference.publish(self._reference_encoder.encode(
+            stamp, out.cycle, out.cycle_duration, out.cycle_time,
+            (float(out.endpoint_desired[0]), float(out.endpoint_desired[1]), 0.0),
+            out.position, out.velocity, out.acceleration, out.assist_torque))
         report = out.cycle_report
         if report is not None:
             msg = CycleReport()

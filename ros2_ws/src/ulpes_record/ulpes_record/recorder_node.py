@@ -19,6 +19,7 @@ A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing
 """
 from __future__ import annotations
 
+import collections
 import json
 import signal
 import sys
@@ -140,7 +141,7 @@ class _Recording:
     """One recorded topic: its subscription and the sink key its bytes are queued under."""
 
     __slots__ = ("topic", "type_name", "definition", "msg_class", "subscription", "qos", "key",
-                 "received", "live")
+                 "received", "live", "tapped", "in_flight")
 
     def __init__(self, topic, type_name, definition, msg_class):
         self.topic, self.type_name, self.definition = topic, type_name, definition
@@ -150,6 +151,9 @@ class _Recording:
         self.key: int | None = None
         self.received = 0
         self.live = None  # the live view's callback for this topic, if it runs here
+        self.tapped = False  # its bytes come from this process's publishers (topics.add_local_tap)
+        # tapped and also subscribed (others publish too): payloads of ours not yet delivered
+        self.in_flight: collections.Counter | None = None
 
 
 class Recorder(Node):
@@ -246,15 +250,22 @@ class Recorder(Node):
         if self._live is not None:
             rec.live = self._live.add_topic(topic, type_name, definition)
         self._recordings[topic] = rec
+        # Hosted with the graph (one process): the graph's raw topics are taken at the source,
+        # from the publishers of this process; a subscription only if others publish too.
+        record = self._on_bytes(rec)
+
+        def tap(data: bytes, rec=rec, record=record) -> None:
+            record(data)
+            if rec.in_flight is not None:  # its DDS copy will reach our subscription too
+                rec.in_flight[data] += 1
+
+        if graph.add_local_tap(topic, tap):
+            rec.tapped = True
+            return
         self._subscribe(rec, [i.qos_profile for i in self.get_publishers_info_by_topic(topic)])
 
-    def _subscribe(self, rec: _Recording, publisher_profiles: list) -> None:
-        qos = requested_qos(publisher_profiles)
-        if rec.topic == graph.ROSOUT:
-            qos.depth = 1000  # rcl's rosout publishers keep 1000 (transient local, 10 s lifespan)
-        if rec.subscription is not None:
-            self.destroy_subscription(rec.subscription)
-        rec.qos = qos
+    def _on_bytes(self, rec: _Recording):
+        """The callback that records one payload of ``rec``'s topic."""
         put = self._sink.put_clock if rec.type_name == "rosgraph_msgs/msg/Clock" else self._sink.put
 
         def on_message(data: bytes, rec=rec, put=put, live=rec.live) -> None:
@@ -265,8 +276,39 @@ class Recorder(Node):
             if live is not None:
                 live(data)
 
+        return on_message
+
+    def _subscribe(self, rec: _Recording, publisher_profiles: list) -> None:
+        qos = requested_qos(publisher_profiles)
+        if rec.topic == graph.ROSOUT:
+            qos.depth = 1000  # rcl's rosout publishers keep 1000 (transient local, 10 s lifespan)
+        if rec.subscription is not None:
+            self.destroy_subscription(rec.subscription)
+        rec.qos = qos
+        record = self._on_bytes(rec)
+        callback = record
+        if rec.tapped:
+            # Ours are tapped already; the subscription is for the others'. It gets ours too
+            # (rclpy 7.1.6's EventsExecutor cannot give the publisher's GID: SystemError), so
+            # each payload of ours is dropped once when its copy arrives. Volatile: a replay of
+            # our writers' history would arrive long after its payloads were counted.
+            qos.durability = DurabilityPolicy.VOLATILE
+            in_flight = rec.in_flight = collections.Counter()
+
+            def callback(data: bytes, record=record, in_flight=in_flight) -> None:
+                if in_flight[data]:
+                    in_flight[data] -= 1
+                    if not in_flight[data]:
+                        del in_flight[data]
+                else:
+                    record(data)
+
         rec.subscription = graph.create_graph_subscription(self, rec.msg_class, rec.topic,
-                                                           on_message, qos, raw=True)
+                                                           callback, qos, raw=True)
+
+    def _external_publishers(self, rec: _Recording) -> int:
+        """Publishers of a tapped topic outside this process (a user's client, another graph)."""
+        return self.count_publishers(rec.topic) - len(graph.local_publishers(rec.topic))
 
     def _register(self, rec: _Recording) -> None:
         """First message of a topic: write its channel with the publishers' offered QoS."""
@@ -276,6 +318,13 @@ class Recorder(Node):
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
             rec = self._recordings.get(topic)
+            if rec is not None and rec.tapped and rec.subscription is None:
+                if self._external_publishers(rec) > 0:
+                    self.get_logger().info(f"{topic}: a publisher outside this process; "
+                                           "subscribing to it too")
+                    self._subscribe(rec, [i.qos_profile for i in
+                                          self.get_publishers_info_by_topic(topic)])
+                continue
             if rec is not None:
                 # Only a publisher we do not match can need a re-subscription: two cheap counts
                 # instead of get_publishers_info_by_topic per topic and period (that was 10 % of
@@ -300,6 +349,8 @@ class Recorder(Node):
         if not profiles:
             return
         wanted = requested_qos(profiles)
+        if rec.tapped:  # see _subscribe
+            wanted.durability = DurabilityPolicy.VOLATILE
         if (wanted.reliability, wanted.durability) != (rec.qos.reliability, rec.qos.durability):
             self.get_logger().info(
                 f"{rec.topic}: publishers offer {wanted.reliability.name.lower()}/"
@@ -321,6 +372,10 @@ class Recorder(Node):
             publishers = self.count_publishers(topic)
             if rec is None or publishers == 0:
                 missing.append(topic)
+            elif rec.subscription is None:  # tapped: ours are; others need the subscription
+                if self._external_publishers(rec) > 0:
+                    self._discover()
+                    missing.append(topic)
             elif rec.subscription.get_publisher_count() < publishers:
                 self._adapt(rec)  # an incompatible QoS would never match: fix it now
                 missing.append(topic)

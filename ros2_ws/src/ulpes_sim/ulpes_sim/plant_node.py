@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from ulpes_common import topics, wire
+from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.lockstep import CachedCount, CommandDelay
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, request_shutdown
 from ulpes_common.outcome import EXIT_DEADLINE, EXIT_DIVERGED, EXIT_FAILED, report
@@ -153,13 +153,17 @@ class PlantNode(Node):
         self._t_start_wall = time.monotonic()
         self._t_run_wall = None
 
-        # Per-step messages are allocated once and refilled (publish() serialises at once).
-        self._clock_msg = ClockMsg()
-        self._interaction_msg = Interaction()
-        self._exo_msg = JointState(name=list(topics.EXO_JOINT_NAMES))
-        self._patient_msg = JointState(name=list(topics.PATIENT_JOINT_NAMES))
+        # Per-step messages are published as exact CDR bytes (ulpes_common.cdr_messages): no
+        # message objects to refill and no rclpy conversion on the per-step path.
+        self._exo_encoder = cdr_messages.JointStateEncoder(topics.EXO_JOINT_NAMES)
+        self._patient_encoder = cdr_messages.JointStateEncoder(topics.PATIENT_JOINT_NAMES)
+        self._interaction_encoder = cdr_messages.InteractionEncoder()
         self._applied_motor = (0.0, 0.0)
         self._applied_muscle = (0.0, 0.0)
+        #: Called with t_k (ns) right after /clock = t_k is published: a process that hosts the
+        #: other nodes sets their sim time from here (ulpes_bringup.composition) instead of a
+        #: /clock reader per node.
+        self.clock_listeners: list = []
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog, clock=steady)
@@ -178,19 +182,14 @@ class PlantNode(Node):
 
     def _publish_state(self) -> None:
         ns = self._stamp_ns()
-        clock = self._clock_msg
-        topics.ns_to_stamp(ns, clock.clock)
-        self._pub_clock.publish(clock)
+        self._pub_clock.publish(cdr_messages.encode_clock(ns))
+        for listener in self.clock_listeners:
+            listener(ns)
         m = self.plant.measure()
-        for msg, pos, vel, eff, pub in (
-                (self._exo_msg, m.exo_position, m.exo_velocity, self._applied_motor, self._pub_exo),
-                (self._patient_msg, m.patient_position, m.patient_velocity, self._applied_muscle,
-                 self._pub_patient)):
-            topics.ns_to_stamp(ns, msg.header.stamp)
-            msg.position = [float(pos[0]), float(pos[1])]
-            msg.velocity = [float(vel[0]), float(vel[1])]
-            msg.effort = [float(eff[0]), float(eff[1])]
-            pub.publish(msg)
+        self._pub_exo.publish(self._exo_encoder.encode(ns, m.exo_position, m.exo_velocity,
+                                                       self._applied_motor))
+        self._pub_patient.publish(self._patient_encoder.encode(
+            ns, m.patient_position, m.patient_velocity, self._applied_muscle))
         self._command = None
         self._reference = None
         self._deadline = time.monotonic() + self._timeout
@@ -217,18 +216,12 @@ class PlantNode(Node):
             self._finish(code=EXIT_DIVERGED, reason=f"plant diverged at t = "
                          f"{self._step * self.plant.dt:.3f} s sim: {exc}")
             return
-        msg = self._interaction_msg
-        topics.ns_to_stamp(self._stamp_ns(), msg.header.stamp)
-        msg.assist_torque = [float(v) for v in rec.assist_torque]
-        msg.muscle_torque = [float(v) for v in rec.muscle_torque]
-        msg.tremor_torque = [float(v) for v in rec.tremor_torque]
-        msg.endpoint.x, msg.endpoint.y = float(rec.endpoint[0]), float(rec.endpoint[1])
-        msg.motor_torque = [float(v) for v in rec.motor_torque]
-        msg.movement_capability = float(rec.movement_capability)
-        msg.command_accepted = command is not None
-        self._pub_interaction.publish(msg)
-        self._applied_motor = msg.motor_torque.tolist()
-        self._applied_muscle = msg.muscle_torque.tolist()
+        self._pub_interaction.publish(self._interaction_encoder.encode(
+            self._stamp_ns(), rec.assist_torque, rec.muscle_torque, rec.tremor_torque,
+            (rec.endpoint[0], rec.endpoint[1], 0.0), rec.motor_torque,
+            rec.movement_capability, command is not None))
+        self._applied_motor = rec.motor_torque
+        self._applied_muscle = rec.muscle_torque
         self._step += 1
         self.counters["steps"] = self._step
         if self._step % self._diag_every == 0:
