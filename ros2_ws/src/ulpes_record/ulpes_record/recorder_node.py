@@ -46,6 +46,7 @@ from ulpes_common.paramspec import ParameterError, ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
+from .bag_process import ProcessBagSink
 from .bag_sink import BagSink
 from .bag_writer import (
     COMPRESSIONS,
@@ -76,6 +77,9 @@ PARAMETERS = (
     ParamSpec("bag.chunk_size", 1 << 20, "MCAP chunk size; bounds what a SIGKILL can lose", "B",
               4096, 1 << 28),
     ParamSpec("bag.compression", "zstd", "MCAP chunk compression", "", choices=tuple(COMPRESSIONS)),
+    ParamSpec("bag.writer", "process", "where MCAP records are built and compressed: a child "
+              "process (off the graph's interpreter lock; the bag stays complete if the recorder "
+              "dies) or a thread of the recorder's process", "", choices=("process", "thread")),
     ParamSpec("run.scenario_name", "", "scenario name stored in the bag", ""),
     ParamSpec("run.scenario_file", "", "scenario/params YAML to attach to the bag (empty: none)",
               ""),
@@ -182,12 +186,16 @@ class Recorder(Node):
                                           f"a readable file ({exc.strerror})"))
         folder = p["bag.output_dir"] or datetime.now().strftime("ulpes_bag_%Y%m%d_%H%M%S")
         try:
-            self._bag = BagWriter(folder, chunk_size=p["bag.chunk_size"],
-                                  compression=p["bag.compression"])
+            if p["bag.writer"] == "process":  # the writing off this process's interpreter lock
+                self._sink = self._bag = ProcessBagSink(folder, chunk_size=p["bag.chunk_size"],
+                                                        compression=p["bag.compression"])
+            else:
+                self._bag = BagWriter(folder, chunk_size=p["bag.chunk_size"],
+                                      compression=p["bag.compression"])
+                self._sink = BagSink(self._bag)
         except (BagExistsError, OSError) as exc:
             fail(self, ParameterError("bag.output_dir", folder, f"a new bag folder ({exc})"))
         self._store_run_info(scenario_text)
-        self._sink = BagSink(self._bag)
         self._sink.start()
         self._live = start_live_server(self, p) if p["live.port"] >= 0 else None
 

@@ -1,0 +1,232 @@
+"""The recorder's writing side in a process of its own (no rclpy): what :class:`BagSink` does in a
+thread, done where it does not share the graph's interpreter lock.
+
+Why: MCAP record building is Python (the ``mcap`` writer, ~5–7 µs a message) and a writer thread
+in the graph's process takes the interpreter lock from the executor thousands of times a second:
+in the one-process graph that contention cost more than the writing itself. Here the graph's
+process only appends ``(key, cdr_bytes)`` to a deque (as before) and a shipping thread sends the
+queue every ``period`` as one pickled batch through a pipe; the child (``python -m
+ulpes_record.bag_process``) owns the :class:`~ulpes_record.bag_writer.BagWriter` and a
+:class:`~ulpes_record.bag_sink.BagSink` and uses the other core.
+
+:class:`ProcessBagSink` has BagSink's interface (``register``, ``put``, ``put_clock``, ``close``,
+``real_time_factor``, ``max_backlog``, ``clock_span``) and the BagWriter calls the recorder makes
+before its first message (``add_metadata``, ``add_attachment``, ``set_custom_data``).
+
+Failure behaviour: the child ignores SIGINT/SIGTERM (a Ctrl-C reaches the whole process group; the
+recorder decides when the bag closes) and closes the bag when its input ends, so a recorder that
+dies (even by SIGKILL) still leaves a complete bag of everything it shipped. A SIGKILL of the
+whole group leaves what the MCAP's completed chunks hold, as with the thread.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import os
+import pickle
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .bag_sink import BagSink, leading_time_ns
+from .bag_writer import BagExistsError, BagWriter
+
+_LENGTH = struct.Struct("<Q")
+# Operations other than messages (key >= 0): (op, args).
+_REGISTER, _METADATA, _ATTACHMENT, _CUSTOM, _CLOSE = -1, -2, -3, -4, -5
+
+
+class ProcessBagSink:
+    """Parent side: queue in this process, BagWriter in a child process."""
+
+    def __init__(self, folder: str | Path, *, chunk_size: int, compression: str,
+                 period: float = 0.01):
+        self._queue: collections.deque = collections.deque()
+        self.put = self._queue.append  # (key, cdr_bytes): the only work a callback does
+        self._period = period
+        self._next_key = 0
+        self._key_lock = threading.Lock()
+        self.topic_of: dict[int, str] = {}
+        self.max_backlog = 0
+        self.error: BaseException | None = None
+        self.clock_span: list[tuple[float, int]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._ship_loop, name="bag_ship", daemon=True)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "ulpes_record.bag_process", str(folder), str(chunk_size),
+             compression], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
+        reply = json.loads(self._proc.stdout.readline() or b'{"error": "OSError", '
+                           b'"message": "the bag writer process did not start"}')
+        if "error" in reply:
+            self._proc.wait()
+            cls = BagExistsError if reply["error"] == "BagExistsError" else OSError
+            raise cls(reply["message"])
+        self.folder = Path(reply["folder"])
+
+    # --- any thread ----------------------------------------------------------------------------
+    def register(self, topic: str, type_name: str, definition: str,
+                 offered_qos_profiles: Sequence[Mapping] = ()) -> int:
+        with self._key_lock:
+            key = self._next_key
+            self._next_key += 1
+        self.topic_of[key] = topic
+        self._queue.append((_REGISTER, (key, topic, type_name, definition,
+                                        list(offered_qos_profiles))))
+        return key
+
+    def put_clock(self, item: tuple[int, bytes]) -> None:
+        """:meth:`put` for /clock: also notes the wall time of arrival (real-time factor)."""
+        sim_ns = leading_time_ns(item[1])
+        if sim_ns is not None:
+            entry = (time.monotonic(), sim_ns)
+            if len(self.clock_span) < 2:
+                self.clock_span.append(entry)
+            else:
+                self.clock_span[1] = entry
+        self._queue.append(item)
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        self._queue.append((_METADATA, (name, dict(data))))
+
+    def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream",
+                       create_time_ns: int = 0) -> None:
+        self._queue.append((_ATTACHMENT, (name, data, media_type, create_time_ns)))
+
+    def set_custom_data(self, data: Mapping[str, str]) -> None:
+        self._queue.append((_CUSTOM, dict(data)))
+
+    @property
+    def backlog(self) -> int:
+        return len(self._queue)
+
+    def real_time_factor(self) -> float | None:
+        if len(self.clock_span) < 2:
+            return None
+        (w0, s0), (w1, s1) = self.clock_span[0], self.clock_span[-1]
+        return (s1 - s0) / 1e9 / (w1 - w0) if w1 > w0 else None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self, final_metadata: Mapping[str, Mapping[str, Any]] | None = None,
+              timeout: float | None = 60.0) -> dict[str, int]:
+        """Ship what is queued, close the bag in the child; messages written per topic."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+        self._queue.append((_CLOSE, {name: {k: str(v) for k, v in data.items()}
+                                     for name, data in (final_metadata or {}).items()}))
+        self._ship()
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            out = self._proc.stdout.read()
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            raise RuntimeError("the bag writer process did not finish in time") from None
+        result = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
+        if self.error is not None or "counts" not in result:
+            why = self.error or result.get("error") or f"exit status {self._proc.returncode}"
+            raise RuntimeError(f"bag writer process failed: {why!r}")
+        return result["counts"]
+
+    # --- shipping thread -----------------------------------------------------------------------
+    def _ship(self) -> None:
+        queue = self._queue
+        n = len(queue)
+        if not n or self.error is not None:
+            return
+        if n > self.max_backlog:
+            self.max_backlog = n
+        popleft = queue.popleft
+        batch = [popleft() for _ in range(n)]
+        data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            self._proc.stdin.write(_LENGTH.pack(len(data)) + data)
+        except (BrokenPipeError, OSError) as exc:  # the child died: close() reports it
+            self.error = exc
+
+    def _ship_loop(self) -> None:
+        while not self._stop.wait(self._period):
+            self._ship()
+        self._ship()
+
+
+# --- child ------------------------------------------------------------------------------------
+def _read_exact(stream, n: int) -> bytes | None:
+    chunks = []
+    while n:
+        chunk = stream.read(n)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        n -= len(chunk)
+    return b"".join(chunks)
+
+
+def _reply(obj: dict) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ulpes_record.bag_process FOLDER CHUNK_SIZE COMPRESSION``; batches on stdin."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the recorder decides when the bag closes
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    folder, chunk_size, compression = (argv or sys.argv[1:])[:3]
+    try:
+        bag = BagWriter(folder, chunk_size=int(chunk_size), compression=compression)
+    except (BagExistsError, OSError) as exc:
+        _reply({"error": type(exc).__name__, "message": str(exc)})
+        return 2
+    _reply({"folder": str(bag.folder)})
+    sink = BagSink(bag)  # its queue and log-time rules; drained here, no thread
+    queue = sink._queue
+    stdin = sys.stdin.buffer
+    final = None
+    next_refresh = time.monotonic() + sink._metadata_period
+    try:
+        while final is None:
+            head = _read_exact(stdin, _LENGTH.size)
+            if head is None:  # the recorder is gone: keep what it sent
+                break
+            body = _read_exact(stdin, _LENGTH.unpack(head)[0])
+            if body is None:
+                break
+            for key, item in pickle.loads(body):
+                if key >= 0 or key == BagSink._REGISTER:
+                    queue.append((key, item))
+                    continue
+                sink._drain()  # everything before it, in order
+                if key == _METADATA:
+                    bag.add_metadata(*item)
+                elif key == _ATTACHMENT:
+                    bag.add_attachment(item[0], item[1], item[2], create_time_ns=item[3])
+                elif key == _CUSTOM:
+                    bag.set_custom_data(item)
+                elif key == _CLOSE:
+                    final = item
+            sink._drain()
+            bag.flush()
+            if time.monotonic() >= next_refresh:
+                bag.refresh_metadata()
+                next_refresh = time.monotonic() + sink._metadata_period
+        counts = sink.close(final or {})
+    except Exception as exc:  # reported to the recorder, which says so in its log
+        _reply({"error": f"{type(exc).__name__}: {exc}"})
+        return 1
+    _reply({"counts": counts})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
