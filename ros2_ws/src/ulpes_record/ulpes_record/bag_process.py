@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import collections
 import json
-import os
 import pickle
 import signal
 import struct
