@@ -94,8 +94,73 @@ def graph_run(repo: Path, composition: str, record: bool, duration: float, out: 
     rtf = summary.get("real_time_factor")
     if not rtf:
         raise RuntimeError(f"bench_graph: no real-time factor in {summary_file}")
+    writer_cpu = None
+    if record:
+        from ulpes_record.bag_reader import Bag
+        writer_cpu = Bag(out / "bag").recording_info.get("writer_cpu_s")
     return {"wall_s": duration / rtf, "peak_rss_mib": summary.get("peak_graph_memory_mib"),
-            "status": summary.get("status")}
+            "status": summary.get("status"),
+            "writer_cpu_s": float(writer_cpu) if writer_cpu else None}
+
+
+def message_costs(count: int = 2000, repeat: int = 3) -> dict:
+    """bench_cdr's per-message figures (wall time, µs) in a process of their own: {message: row}."""
+    with tempfile.TemporaryDirectory(prefix="bench_budget_") as tmp:
+        out = Path(tmp) / "cdr.json"
+        res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench_cdr", "--count",
+                              str(count), "--repeat", str(repeat), "--clock", "wall",
+                              "--json", str(out)], capture_output=True, text=True)
+        if res.returncode != 0 or not out.is_file():
+            raise RuntimeError(f"bench_graph: bench_cdr failed:\n{res.stderr[-2000:]}")
+        rows = json.loads(out.read_text())
+    rows = rows["rows"] if isinstance(rows, dict) else rows
+    return {r["message"]: r for r in rows}
+
+
+#: Message type (bench_cdr's case name) of each per-step topic.
+_CASE_OF = {"/clock": "Clock", "/ulpes/exo/joint_states": "JointState",
+            "/ulpes/patient/joint_states": "JointState", "/ulpes/plant/interaction": "Interaction",
+            "/ulpes/outer/assist_reference": "AssistReference",
+            "/ulpes/exo/torque_command": "JointTorqueCommand",
+            "/ulpes/inner/state": "InnerLoopState"}
+
+
+def step_budget(direct_us: float, graph_us: float, recorded_us: float,
+                writer_cpu_s: float | None, steps: int, costs: dict) -> list[tuple[str, float]]:
+    """One recorded one-process step split into (part, µs): the model (the direct loop), building
+    and publishing the per-step messages (encode + publish to no reader, per message), their
+    delivery and take (per reader of the graph's nodes in the process; the hosted recorder
+    taps the bytes and the hosted nodes share one sim-time source, so /clock and the inner state
+    have none), the executor and the rest (what the unrecorded graph costs beyond those),
+    recording on the graph's thread (recorded − unrecorded) and recording elsewhere (the bag
+    writer process's CPU time per step, on the other core)."""
+    from ulpes_common import topics
+
+    build = delivery = 0.0
+    hosted = ("plant", "outer_loop", "inner_loop")
+    for name, case in _CASE_OF.items():
+        row = costs[case]
+        readers = sum(name in topics.SUBSCRIBED.get(n, ()) for n in hosted)
+        build += row["encode"] + row["bytes/none"]
+        delivery += readers * max(0.0, row["bytes/1 raw"] - row["bytes/none"])
+    rest = graph_us - direct_us - build - delivery
+    return [("model (plant + controllers, the direct loop)", direct_us),
+            ("building and publishing the per-step messages", build),
+            ("delivery and take (per reader)", delivery),
+            ("executor and the rest", rest),
+            ("recording, on the graph's thread", recorded_us - graph_us),
+            ("recording elsewhere (bag writer process, CPU)",
+             writer_cpu_s / steps * 1e6 if writer_cpu_s else float("nan"))]
+
+
+def format_budget(parts: list[tuple[str, float]]) -> str:
+    on_thread = sum(v for k, v in parts[:5])
+    lines = [f"{'one recorded one-process step':48s} {'µs':>8s} {'share':>6s}", "-" * 64]
+    for name, us in parts:
+        share = f"{100 * us / on_thread:5.1f}%" if "elsewhere" not in name else "   -  "
+        lines.append(f"{name:48s} {us:8.1f} {share}")
+    lines.append(f"{'total on the graph thread':48s} {on_thread:8.1f}")
+    return "\n".join(lines)
 
 
 def row(mode: str, record: bool, wall_s: float, duration: float, steps: int,
@@ -141,6 +206,9 @@ def parse_args(argv=None):
                     help="ROS_DOMAIN_ID of the graph runs (default: run_sim's)")
     ap.add_argument("--out", type=Path, default=None,
                     help="folder for the graph runs (default: a temporary one, removed)")
+    ap.add_argument("--no-budget", action="store_true",
+                    help="skip the per-step budget of the recorded one-process step (it needs "
+                         "the direct row and both one-process rows; ~20 s of message costs)")
     ap.add_argument("--direct-only", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--scenario-file", type=Path, default=None, help=argparse.SUPPRESS)
     return ap.parse_args(argv)
@@ -174,6 +242,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         rows.append(row("direct", False, d["wall_s"], args.duration, steps, floor_us,
                         d["peak_rss_mib"]))
         print(format_table(rows).splitlines()[-1], flush=True)
+    runs = {}
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
         base = args.out or Path(tmp)
         for mode in ("one-process", "per-node"):
@@ -181,16 +250,26 @@ def main(argv=None, repo: Path | None = None) -> int:
                 continue
             for record in (False, True):
                 out = base / f"{mode}-{'record' if record else 'norecord'}-{time.time_ns()}"
-                g = graph_run(repo, mode, record, args.duration, out, args.domain)
+                g = runs[(mode, record)] = graph_run(repo, mode, record, args.duration, out,
+                                                     args.domain)
                 rows.append(row(mode, record, g["wall_s"], args.duration, steps, floor_us,
                                 g["peak_rss_mib"]))
                 print(format_table(rows).splitlines()[-1], flush=True)
+    budget = None
+    if floor_us and ("one-process", True) in runs and not args.no_budget:
+        us = {k: v["wall_s"] / steps * 1e6 for k, v in runs.items()}
+        budget = step_budget(floor_us, us[("one-process", False)], us[("one-process", True)],
+                             runs[("one-process", True)]["writer_cpu_s"], steps, message_costs())
     print()
     print(format_table(rows))
+    if budget:
+        print()
+        print(format_budget(budget))
     print(f"({load_line()} at the end)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+        args.json.write_text(json.dumps({"rows": rows, "budget_us": dict(budget or [])},
+                                        indent=2) + "\n")
     return 0
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import collections
 import json
 import pickle
+import resource
 import signal
 import struct
 import subprocess
@@ -219,7 +220,11 @@ def main(argv: list[str] | None = None) -> int:
             if time.monotonic() >= next_refresh:
                 bag.refresh_metadata()
                 next_refresh = time.monotonic() + sink._metadata_period
-        counts = sink.close(final or {})
+        final = dict(final or {})
+        usage = resource.getrusage(resource.RUSAGE_SELF)  # what the writing cost, elsewhere
+        final.setdefault("ulpes_sim.recording", {})["writer_cpu_s"] = \
+            f"{usage.ru_utime + usage.ru_stime:.3f}"
+        counts = sink.close(final)
     except Exception as exc:  # reported to the recorder, which says so in its log
         _reply({"error": f"{type(exc).__name__}: {exc}"})
         return 1
