@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ulpes_common import topics
+
 #: node name -> (package, console script); also the order run_sim starts them in.
 NODES = {
     "recorder": ("ulpes_record", "recorder"),
@@ -14,6 +16,21 @@ NODES = {
 NODE_ORDER = tuple(NODES)
 #: Started only on request (run_sim --live): the Foxglove live view.
 OPTIONAL_NODES = {"live": ("ulpes_record", "live")}
+#: The graph topics each node publishes (what a node started without the others offers; the
+#: recorder's ready topic is its own handshake, not a graph topic).
+NODE_PUBLISHES = {
+    "recorder": (),
+    "outer_loop": (topics.ASSIST_REFERENCE, topics.CYCLE_REPORT),
+    "inner_loop": (topics.TORQUE_COMMAND, topics.INNER_STATE),
+    "plant": (topics.CLOCK, topics.EXO_JOINT_STATES, topics.PATIENT_JOINT_STATES,
+              topics.INTERACTION, topics.DIAGNOSTICS),
+}
+
+
+def published_topics(nodes, others=()) -> set[str]:
+    """The graph topics that will have a publisher: those of ``nodes`` and ``others`` (topics
+    published by processes that are not graph nodes, e.g. a user's own controller)."""
+    return {t for n in nodes for t in NODE_PUBLISHES[n]} | set(others)
 
 
 def executable(name: str) -> Path:

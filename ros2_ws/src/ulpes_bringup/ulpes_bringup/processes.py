@@ -9,26 +9,43 @@ import threading
 import time
 from pathlib import Path
 
+_PRCTL = []  # libc's prctl, loaded in the parent: the child only calls it (no dlopen after fork)
 
-def _die_with_parent() -> None:
-    """In the child: get SIGTERM if run_sim dies, even by SIGKILL (no orphan processes)."""
-    import ctypes
+
+def die_with_parent() -> None:
+    """In the child (``preexec_fn``): get SIGTERM when the parent dies, even by SIGKILL (no
+    orphan processes). Safe in a parent with threads (rclpy's): after the fork it makes one
+    foreign call, loaded before the fork by :func:`prepare_die_with_parent`."""
     PR_SET_PDEATHSIG = 1
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    (_PRCTL or [_load_prctl()])[0](PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _load_prctl():
+    import ctypes
+    return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+
+
+def prepare_die_with_parent() -> None:
+    """Load prctl in the parent (call before a ``Popen(preexec_fn=die_with_parent)``)."""
+    if not _PRCTL:
+        _PRCTL.append(_load_prctl())
 
 
 class NodeProcess:
-    """One node's process: its own process group, output to a log file and a tail buffer."""
+    """One node's process: its own process group, output to a log file (``log_dir/<log_name or
+    name>.log``) and a tail buffer, SIGTERM when its parent dies."""
 
-    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path):
+    def __init__(self, name: str, argv: list[str], env: dict, log_dir: Path,
+                 cwd: str | Path | None = None, log_name: str | None = None):
         self.name = name
         self.tail: collections.deque[str] = collections.deque(maxlen=25)
-        self.log_path = log_dir / f"{name}.log"
+        self.log_path = Path(log_dir) / f"{log_name or name}.log"
         self._log = open(self.log_path, "w")
+        prepare_die_with_parent()
         self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      text=True, bufsize=1, start_new_session=True,
-                                     preexec_fn=_die_with_parent)
+                                     preexec_fn=die_with_parent, cwd=cwd)
         self.lines_seen = threading.Event()
         self.watchers: list = []
         self._reader = threading.Thread(target=self._read, daemon=True)

@@ -21,6 +21,7 @@ from ulpes_bringup.nodes import (
     RECORDER_IN_GRAPH,
     node_command,
     process_plan,
+    published_topics,
 )
 from ulpes_bringup.processes import NodeProcess, stop_all
 
@@ -153,34 +154,102 @@ def build_scenario(args, repo: Path):
                               extra=[options, layer_from_sets(args.sets)])
 
 
-def apply_run_settings(values: dict, args, out: Path, scenario_name: str) -> None:
+def apply_run_settings(values: dict, args, out: Path, scenario_name: str,
+                       nodes=None, wait_for=None) -> None:
     """run_sim's own settings, which no scenario overrides: sim time for all but the plant,
-    the start-up handshake, and a recorder that writes into the run folder only."""
+    the start-up handshake, and a recorder that writes into the run folder only.
+
+    ``nodes``: the nodes that will run when only some do (a live graph of ``ulpes_testing``);
+    ``wait_for``: the topics that other processes (the user's own controller) publish. The
+    start-up handshake then waits only for publishers that will exist: the plant for the torque
+    command and the assist reference when someone publishes them, the recorder's readiness only
+    with a recorder; the recorder only for the topics of the nodes that run and ``wait_for``.
+    ``None`` (run_sim): the whole graph."""
     everyone = values.setdefault("/**", {})
     everyone["use_sim_time"] = True
     for node in ("outer_loop", "inner_loop", "recorder"):
         values.setdefault(node, {})["use_sim_time"] = True
     plant = values.setdefault("plant", {})
     plant["use_sim_time"] = False  # the plant owns /clock
+    record = not args.no_record if nodes is None else "recorder" in nodes
+    published = None if nodes is None else published_topics(nodes, wait_for or ())
     # Start-up: step 0 waits for the controllers (deterministic start, no lost step).
-    plant["startup.wait_for_publishers"] = ["/ulpes/exo/torque_command",
-                                            "/ulpes/outer/assist_reference"]
-    if not args.no_record:  # the recorder announces itself once it receives from every publisher
+    plant["startup.wait_for_publishers"] = [
+        t for t in ("/ulpes/exo/torque_command", "/ulpes/outer/assist_reference")
+        if published is None or t in published]
+    if record:  # the recorder announces itself once it receives from every publisher
         plant["startup.wait_for_publishers"].append("/ulpes/recorder/ready")
     inner = values.setdefault("inner_loop", {})
-    inner["startup.wait_for_publishers"] = ["/ulpes/outer/assist_reference"]
+    inner["startup.wait_for_publishers"] = [t for t in ["/ulpes/outer/assist_reference"]
+                                            if published is None or t in published]
     rec = values.setdefault("recorder", {})
+    if published is not None and "ready.wait_for_topics" in rec:
+        rec["ready.wait_for_topics"] = [t for t in rec["ready.wait_for_topics"]
+                                        if t in published]
     rec["bag.output_dir"] = str(out / "bag")
     rec["run.scenario_name"] = scenario_name
     rec["run.scenario_file"] = str(out / "params.yaml")
     rec["run.info"] = json.dumps({"scenario": scenario_name, "law": inner.get("law", "uptac"),
                                   "seed": plant.get("seed", 0), "duration": plant.get("duration"),
                                   "command": " ".join(sys.argv)})
-    if getattr(args, "live", None) is not None and not args.no_record:
+    if getattr(args, "live", None) is not None and record:
         rec["live.port"] = args.live  # the live view served by the recorder (live_node)
 
 
-def _outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
+def graph_environment(base: dict, domain: int, out: Path) -> dict:
+    """The environment of the graph's processes: the run's ROS domain, discovery on this host
+    only, unbuffered uncoloured logs, and the folder where each node reports how it ended."""
+    from ulpes_common.outcome import OUTCOME_DIR_ENV
+
+    env = dict(base)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    # Unbuffered: log lines reach us (and the progress bar) at once.
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    env["PYTHONUNBUFFERED"] = "1"
+    env[OUTCOME_DIR_ENV] = str(out / "logs")  # each node reports how it ended (outcome.py)
+    return env
+
+
+#: summary.json's ``status`` (its first word) -> run_sim's exit status
+EXIT_STATUS = {"ok": 0, "failed": 1, "diverged": 3, "interrupted": 130}
+
+
+def run_status(failure: tuple[str, str] | None, diverged: str | None,
+               interrupted: bool) -> str:
+    """summary.json's ``status``: ``interrupted``, ``failed: <node>: <reason>``, ``diverged``
+    or ``ok`` (the first that applies)."""
+    if interrupted:
+        return "interrupted"
+    if failure:
+        return f"failed: {failure[0]}: {failure[1]}"
+    return "diverged" if diverged else "ok"
+
+
+def finish_summary(summary: dict, out: Path, plots: bool) -> dict:
+    """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
+    write it to ``out/summary.json``."""
+    bag = out / "bag"
+    if bag.exists():
+        try:
+            from ulpes_record.metrics import compute_metrics
+            summary["metrics"] = compute_metrics(bag)
+        except Exception as exc:  # a broken bag must not hide the run's own status
+            summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
+        if plots:
+            try:
+                from ulpes_record.plots import write_plots
+                summary["plots"] = [str(p) for p in write_plots(bag, out / "plots")]
+            except Exception as exc:
+                summary["plots_error"] = f"{type(exc).__name__}: {exc}"
+        summary["bag"] = str(bag)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    return summary
+
+
+def process_outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
     """(node, status, reason) of a process that stopped: its exit code, and the message its node
     reported. The one-process graph's nodes report under their own names: the first report
     (the root cause) names the node."""
@@ -203,7 +272,6 @@ def main(argv=None, repo: Path | None = None) -> int:
     """run_sim's command line; ``repo`` holds ``scenarios/`` and the default ``runs/``."""
     from ulpes_bringup.scenario import ScenarioError
     from ulpes_bringup.validate import model_differences
-    from ulpes_common.outcome import OUTCOME_DIR_ENV
 
     repo = Path(repo or Path.cwd())
     args = parse_args(argv)
@@ -234,21 +302,13 @@ def main(argv=None, repo: Path | None = None) -> int:
     params_file = scenario.write(out / "params.yaml")
     duration = scenario.get("plant", "duration", 40.0)
 
-    env = dict(os.environ)
     try:  # held until this process exits: no other run on this host gets the same ID
         reservation = domains.domain_for_run(args.domain, args.domain_range, args.domain_wait,
                                              say=lambda m: print(m, file=sys.stderr, flush=True))
     except (domains.NoFreeDomain, ValueError) as exc:
         raise SystemExit(f"run_sim: {exc}") from None
     domain = reservation.domain
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    # Unbuffered: log lines reach us (and the progress bar) at once.
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-    env["PYTHONUNBUFFERED"] = "1"
-    env[OUTCOME_DIR_ENV] = str(out / "logs")  # each node reports how it ended (outcome.py)
+    env = graph_environment(os.environ, domain, out)
 
     extra = "".join(f" + {p}" for p in args.params) + "".join(f" --set {s}" for s in args.sets)
     print(f"run_sim: scenario {args.scenario_name} ({scen_file}{extra}), law {law}, "
@@ -332,7 +392,7 @@ def main(argv=None, repo: Path | None = None) -> int:
             dead = first_dead()
             if dead is not None:
                 name, code = dead
-                name, kind, reason = _outcome(name, nodes[name], out / "logs")
+                name, kind, reason = process_outcome(name, nodes[name], out / "logs")
                 if kind == "diverged":
                     diverged = reason
                 else:
@@ -364,17 +424,9 @@ def main(argv=None, repo: Path | None = None) -> int:
     if interrupted["value"]:
         status = 130
 
-    bag = out / "bag"
-    if status == 130:
-        run_status = "interrupted"
-    elif failure:
-        run_status = f"failed: {failure[0]}: {failure[1]}"
-    elif diverged:
-        run_status = "diverged"
-    else:
-        run_status = "ok"
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
-               "composition": args.composition, "status": run_status,
+               "composition": args.composition,
+               "status": run_status(failure, diverged, status == 130),
                "wall_time": round(wall, 2)}
     if diverged:
         summary["diverged"] = diverged
@@ -387,20 +439,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     summary["peak_graph_memory_mib"] = round(memory["peak_graph_kib"] / 1024, 1)
     summary["peak_node_memory_mib"] = {k: round(v / 1024, 1)
                                        for k, v in memory["peak_node_kib"].items()}
-    if bag.exists():
-        try:
-            from ulpes_record.metrics import compute_metrics
-            summary["metrics"] = compute_metrics(bag)
-        except Exception as exc:  # a broken bag must not hide the run's own status
-            summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
-        if not args.no_plots and status == 0:
-            try:
-                from ulpes_record.plots import write_plots
-                summary["plots"] = [str(p) for p in write_plots(bag, out / "plots")]
-            except Exception as exc:
-                summary["plots_error"] = f"{type(exc).__name__}: {exc}"
-        summary["bag"] = str(bag)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    finish_summary(summary, out, plots=not args.no_plots and status == 0)
     _print_summary(summary)
     return status
 
