@@ -3,7 +3,8 @@
 Every module of ulpes_common, ulpes_sim, ulpes_control and ulpes_record is pure (no rclpy, no
 rcl_interfaces, no message package, not even inside a function) unless it is one of the ROS
 adapters listed here and in the package map; a new module is pure until it is added to the list.
-The packages import each other only downwards: common <- sim, control, record <- bringup.
+The packages import each other only downwards: common <- sim, control, record <- bringup, and
+the test plugin (ulpes_testing) on top of bringup, record and common, never the studies.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ ADAPTERS = {
     "ulpes_sim/plant_node.py", "ulpes_sim/visualization.py",
     "ulpes_control/outer_loop_node.py", "ulpes_control/inner_loop_node.py",
     "ulpes_record/recorder_node.py", "ulpes_record/bench_recorder.py", "ulpes_record/live_node.py",
+    "ulpes_testing/graph.py",
 }
 #: package -> the packages of ours it may import (ulpes_msgs only from its adapters).
 ALLOWED = {
@@ -27,6 +29,7 @@ ALLOWED = {
     "ulpes_sim": {"ulpes_common"},
     "ulpes_control": {"ulpes_common"},
     "ulpes_record": {"ulpes_common"},
+    "ulpes_testing": {"ulpes_bringup", "ulpes_record", "ulpes_common"},
 }
 ROS = ("rclpy", "rcl_interfaces", "ulpes_msgs")
 

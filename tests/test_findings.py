@@ -3,49 +3,31 @@
 Each law runs 6.2 s of Case 1 on the full graph (the first cycle ends at k_max = 6 s). The full
 comparison (Table 3, 40 s, every case) is scripts/compare.py, not a test.
 """
-import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import REPO
+from ulpes_testing import assert_in_funnels, assert_ok
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
-DOMAINS = dict(zip(LAWS, (44, 45, 46, 47), strict=True))
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    out = {}
-    for law in LAWS:
-        run_dir = tmp_path_factory.mktemp(law) / "run"
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        res = subprocess.run(
-            [sys.executable, str(REPO / "scripts" / "run_sim.py"), "--scenario", "case1",
-             "--law", law, "--duration", "6.2", "--out", str(run_dir), "--quiet", "--no-plots",
-             "--domain", str(DOMAINS[law])], env=env, capture_output=True, text=True, timeout=400)
-        out[law] = (res, run_dir)
-    return out
-
-
-def _columns(run_dir, topic):
-    from ulpes_record.bag_reader import Bag
-    return Bag(run_dir / "bag").columns([topic])[topic]
+def runs(ulpes_run):
+    """Each law's run (ulpes_testing: run_sim on a reserved domain, its Run)."""
+    return {law: ulpes_run(scenario="case1", law=law, duration=6.2, timeout=400) for law in LAWS}
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_run_is_finite_and_within_input_limits(runs, law):
-    res, run_dir = runs[law]
-    assert res.returncode == 0, res.stdout + res.stderr
-    m = json.loads((run_dir / "summary.json").read_text())["metrics"]
+    run = runs[law]
+    assert_ok(run)
+    m = run.metrics
     assert m["deadline_misses"] == 0 and m["rejected_commands"] == 0
     assert m["max_abs_motor_torque"][0] <= 20.0 and m["max_abs_motor_torque"][1] <= 10.0
-    inner = _columns(run_dir, "/ulpes/inner/state")
+    inner = run.columns("/ulpes/inner/state")
     for field in ("tracking_error[0]", "torque_unsaturated[0]", "torque_saturated[1]",
                   "lumped_estimate[0]", "reference_position[1]"):
         assert np.all(np.isfinite(inner[field])), field
@@ -54,24 +36,24 @@ def test_run_is_finite_and_within_input_limits(runs, law):
 
 
 def test_uptac_stays_inside_the_funnel_after_predefined_time(runs):
-    res, run_dir = runs["uptac"]
-    assert res.returncode == 0, res.stdout + res.stderr
-    inner = _columns(run_dir, "/ulpes/inner/state")
+    run = runs["uptac"]
+    assert_ok(run)
+    inner = run.columns("/ulpes/inner/state")
     t = inner["header.stamp"]
     for j in (0, 1):
         e = inner[f"tracking_error[{j}]"][t > 0.5]
         assert np.all(e > -inner[f"funnel_lower[{j}]"][t > 0.5])
         assert np.all(e < inner[f"funnel_upper[{j}]"][t > 0.5])
-    m = json.loads((run_dir / "summary.json").read_text())["metrics"]
-    assert m["funnel_violations_after_settling"] == [0, 0]
+    assert run.metrics["funnel_violations_after_settling"] == [0, 0]
+    assert_in_funnels(run, after="T_d", max_violations=0)
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_first_cycle_lasts_k_max_and_the_next_stays_near_six_seconds(runs, law):
     """Fig. 4b: 6.0 s at first; with k_m = 0.1 the patient needs ~93 % assistance -> k_d ~ 6 s."""
-    res, run_dir = runs[law]
-    assert res.returncode == 0, res.stdout + res.stderr
-    cycles = _columns(run_dir, "/ulpes/outer/cycle")
+    run = runs[law]
+    assert_ok(run)
+    cycles = run.columns("/ulpes/outer/cycle")
     assert len(cycles["duration"]) == 1
     assert math.isclose(cycles["duration"][0], 6.0, abs_tol=1e-9)
     assert 85.0 < cycles["mean_assist"][0] < 97.0

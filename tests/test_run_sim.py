@@ -1,4 +1,8 @@
-"""run_sim.py end to end: a short Case-1 graph, recorded, checked with an independent reader."""
+"""run_sim.py end to end: a short Case-1 graph, recorded, checked with an independent reader.
+
+The runs come from the ulpes_testing plugin's ``ulpes_run`` (run_sim in its own process group,
+a reserved domain, the Run with status, output, summary and bag); the bag is read here with
+rosbags, not our code."""
 import json
 import os
 import signal
@@ -11,37 +15,18 @@ import numpy as np
 import pytest
 
 from conftest import REPO
+from ulpes_record.metrics import PER_STEP_TOPICS
+from ulpes_testing import processes_of
 
 pytestmark = pytest.mark.integration
-RUN_SIM = str(REPO / "scripts" / "run_sim.py")
 INSPECT = str(REPO / "scripts" / "inspect_bag.py")
-PER_STEP = ("/clock", "/ulpes/exo/joint_states", "/ulpes/patient/joint_states",
-            "/ulpes/plant/interaction", "/ulpes/exo/torque_command",
-            "/ulpes/outer/assist_reference", "/ulpes/inner/state")
-
-
-def _run_sim(out: Path, env, *extra, duration=3.0, composition=None):
-    """run_sim in the default composition, or ``composition`` (the process tests: per-node)."""
-    args = [sys.executable, RUN_SIM, "--scenario", "case1", "--law", "uptac", "--duration",
-            str(duration), "--out", str(out), "--quiet", "--domain", env["ROS_DOMAIN_ID"], *extra]
-    if composition:
-        args += ["--composition", composition]
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+PER_STEP = PER_STEP_TOPICS  # test_composition imports this name
 
 
 def _graph_processes(out: Path) -> list[int]:
-    """PIDs of processes started for this run (their command line names the run folder)."""
-    pids = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                continue
-            if str(out) in cmd and "run_sim.py" not in cmd and int(d.name) != os.getpid():
-                pids.append(int(d.name))
-    return pids
+    """PIDs of the processes started for this run (their command line names the run folder),
+    run_sim's own left out."""
+    return [pid for pid, cmd in processes_of(out).items() if "run_sim.py" not in cmd]
 
 
 def _register_schema_types(store, type_name: str, schema: str) -> None:
@@ -77,19 +62,15 @@ def _read_with_rosbags(bag: Path):
 
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
-    env = dict(os.environ, ROS_DOMAIN_ID="40", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = tmp_path_factory.mktemp("run") / "case1-uptac"
-    proc = _run_sim(out, env)
-    log, _ = proc.communicate(timeout=240)
-    return proc.returncode, log, out
+def short_run(ulpes_run):
+    return ulpes_run(scenario="case1", law="uptac", duration=3.0, plots=True, timeout=240)
 
 
 def test_short_case1_run_records_every_step(short_run):
-    code, log, out = short_run
-    assert code == 0, log
-    bag = out / "bag"
-    assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap")), log
+    run = short_run
+    assert run.exit_code == 0, run.output
+    bag = run.folder / "bag"
+    assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap")), run.output
     msgs = _read_with_rosbags(bag)
     steps = 3000
     for topic in PER_STEP:
@@ -110,14 +91,14 @@ def test_short_case1_run_records_every_step(short_run):
     torques = np.array([m.motor_torque for _, m in msgs["/ulpes/plant/interaction"]])
     assert np.all(np.abs(torques) <= np.array([20.0, 10.0]) + 1e-12)
     assert np.all(np.isfinite(torques))
-    assert not _graph_processes(out)
+    assert not _graph_processes(run.folder)
 
 
 def test_summary_json_matches_inspect_bag_metrics(short_run):
-    code, log, out = short_run
-    assert code == 0, log
-    summary = json.loads((out / "summary.json").read_text())
-    res = subprocess.run([sys.executable, INSPECT, "metrics", str(out / "bag"), "--json"],
+    run = short_run
+    assert run.exit_code == 0, run.output
+    summary = json.loads((run.folder / "summary.json").read_text())
+    res = subprocess.run([sys.executable, INSPECT, "metrics", str(run.folder / "bag"), "--json"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout) == summary["metrics"]
@@ -127,67 +108,46 @@ def test_summary_json_matches_inspect_bag_metrics(short_run):
             assert Path(p).is_file()
 
 
-def test_same_seed_gives_identical_metrics(short_run, tmp_path):
-    code, log, out = short_run
-    assert code == 0, log
-    env = dict(os.environ, ROS_DOMAIN_ID="41", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = _run_sim(tmp_path / "again", env, "--no-plots")
-    log2, _ = proc.communicate(timeout=240)
-    assert proc.returncode == 0, log2
-    first = json.loads((out / "summary.json").read_text())["metrics"]
-    second = json.loads((tmp_path / "again" / "summary.json").read_text())["metrics"]
+def test_same_seed_gives_identical_metrics(short_run, ulpes_run):
+    run = short_run
+    assert run.exit_code == 0, run.output
+    again = ulpes_run(scenario="case1", law="uptac", duration=3.0, timeout=240)
+    assert again.exit_code == 0, again.output
+    first = json.loads((run.folder / "summary.json").read_text())["metrics"]
+    second = json.loads((again.folder / "summary.json").read_text())["metrics"]
     assert first == second
 
 
-def _wait_for_sim_time(out: Path, seconds: float, timeout: float = 120):
-    deadline = time.monotonic() + timeout
-    log = out / "logs" / "plant.log"
-    while time.monotonic() < deadline:
-        if log.is_file() and f"sim_time={seconds:.3f}" in log.read_text():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"the plant never reached {seconds} s")
-
-
-def test_ctrl_c_stops_everything_and_leaves_a_readable_bag(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID="42", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = tmp_path / "interrupted"
-    proc = _run_sim(out, env, duration=60.0, composition="per-node")
-    try:
-        _wait_for_sim_time(out, 1.0)
+def test_ctrl_c_stops_everything_and_leaves_a_readable_bag(ulpes_run):
+    with ulpes_run.start(scenario="case1", law="uptac", duration=60.0,
+                         composition="per-node") as running:
+        running.wait_for_sim_time(1.0, timeout=120)
         t0 = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)
-        log, _ = proc.communicate(timeout=30)
+        running.interrupt()  # Ctrl-C: SIGINT to its process group
+        run = running.result(timeout=30)
         assert time.monotonic() - t0 < 20, "shutdown took too long"
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130, log
-    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
-    assert not _graph_processes(out)
-    msgs = _read_with_rosbags(out / "bag")
+    assert run.exit_code == 130, run.output
+    assert json.loads((run.folder / "summary.json").read_text())["status"] == "interrupted"
+    assert not _graph_processes(run.folder)
+    msgs = _read_with_rosbags(run.folder / "bag")
     n = len(msgs["/ulpes/exo/joint_states"])
     assert n >= 1000 and abs(len(msgs["/ulpes/inner/state"]) - n) <= 2
 
 
-def test_a_node_that_dies_is_named_and_nothing_is_left_behind(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID="43", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = tmp_path / "crash"
-    proc = _run_sim(out, env, duration=60.0, composition="per-node")
-    try:
-        _wait_for_sim_time(out, 1.0)
-        victims = [pid for pid in _graph_processes(out)
+def test_a_node_that_dies_is_named_and_nothing_is_left_behind(ulpes_run):
+    with ulpes_run.start(scenario="case1", law="uptac", duration=60.0,
+                         composition="per-node") as running:
+        running.wait_for_sim_time(1.0, timeout=120)
+        victims = [pid for pid in _graph_processes(running.folder)
                    if "inner_loop" in Path(f"/proc/{pid}/cmdline").read_text()]
         assert victims
         os.kill(victims[0], signal.SIGKILL)
-        log, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 1, log
-    assert "inner_loop" in log and "exited" in log
-    status = json.loads((out / "summary.json").read_text())["status"]
+        run = running.result(timeout=60)
+    assert run.exit_code == 1, run.output
+    assert "inner_loop" in run.output and "exited" in run.output
+    status = json.loads((run.folder / "summary.json").read_text())["status"]
     assert status == "failed: inner_loop: exited: killed by signal SIGKILL", status
-    assert not _graph_processes(out)
-    msgs = _read_with_rosbags(out / "bag")
+    assert run.status == status
+    assert not _graph_processes(run.folder)
+    msgs = _read_with_rosbags(run.folder / "bag")
     assert len(msgs["/ulpes/exo/joint_states"]) >= 1000

@@ -1,40 +1,24 @@
 """Inputs as users write them, end to end: partial scenarios, a user's law, start-up failures,
 a -p that must win over the file, and the run's status as data (issue 11)."""
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
 from conftest import REPO
-from start_node import node_command
 
 pytestmark = pytest.mark.integration
-RUN_SIM = str(REPO / "scripts" / "run_sim.py")
 
 
-def _run_sim(env, cwd, *args, timeout=180):
-    t0 = time.monotonic()
-    out = subprocess.run([sys.executable, RUN_SIM, "--quiet", "--no-plots", "--domain",
-                          env["ROS_DOMAIN_ID"], *args], env=env, cwd=cwd, capture_output=True,
-                         text=True, timeout=timeout)
-    return out.returncode, out.stdout + out.stderr, time.monotonic() - t0
-
-
-def test_a_partial_scenario_runs_on_defaults_and_writes_only_into_the_run_folder(ros_env,
+def test_a_partial_scenario_runs_on_defaults_and_writes_only_into_the_run_folder(ulpes_run,
                                                                                  tmp_path):
     part = tmp_path / "plant_only.yaml"
     part.write_text("plant:\n  ros__parameters:\n    exo.armature: [0.8, 0.8]\n")
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     run = tmp_path / "run"
-    code, log, wall = _run_sim(ros_env, cwd, "--scenario", str(part), "--duration", "1",
-                               "--out", str(run))
-    assert code == 0, log
-    assert wall < 60, log  # never the recorder's 60 s start-up time-out
+    result = ulpes_run(scenario=part, duration=1, out=run, cwd=cwd, timeout=180)
+    assert result.exit_code == 0, result.output
+    assert result.wall_time < 60, result.output  # never the recorder's 60 s start-up time-out
     assert list(cwd.iterdir()) == [], "something was written outside the run folder"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] == "ok"
@@ -46,25 +30,27 @@ def test_a_partial_scenario_runs_on_defaults_and_writes_only_into_the_run_folder
     assert params["recorder"]["ros__parameters"]["bag.output_dir"] == str(run / "bag")
 
 
-def test_a_partial_scenario_with_a_bad_value_stops_at_once_naming_it(ros_env, tmp_path):
+def test_a_partial_scenario_with_a_bad_value_stops_at_once_naming_it(ulpes_run, tmp_path):
     part = tmp_path / "bad_plant.yaml"
     part.write_text("plant:\n  ros__parameters:\n    exo.length: [-0.3, 0.28]\n")
-    code, log, wall = _run_sim(ros_env, tmp_path, "--scenario", str(part), "--out",
-                               str(tmp_path / "run"))
+    result = ulpes_run(scenario=part, out=tmp_path / "run", cwd=tmp_path, timeout=180)
+    code, log = result.exit_code, result.output
     assert code == 2, log
-    assert wall < 10, log
+    assert result.wall_time < 10, log
+    assert result.status == "refused"
     assert f"{part}:3: plant: parameter 'exo.length' = [-0.3, 0.28]" in log
     assert "recorder" not in log and "Traceback" not in log
     assert not (tmp_path / "run").exists() and not list(tmp_path.glob("ulpes_bag_*"))
 
 
-def test_a_misspelt_parameter_in_a_copy_of_case1_is_refused(ros_env, tmp_path):
+def test_a_misspelt_parameter_in_a_copy_of_case1_is_refused(ulpes_run, tmp_path):
     text = (REPO / "scenarios" / "case1.yaml").read_text().replace(
         "strap.stiffness: [200.0, 200.0]", "strap.stifness: [150.0, 150.0]")
     assert "strap.stifness" in text
     copy = tmp_path / "mine.yaml"
     copy.write_text(text)
-    code, log, _ = _run_sim(ros_env, tmp_path, "--scenario", str(copy))
+    result = ulpes_run(scenario=copy, cwd=tmp_path, timeout=180)
+    code, log = result.exit_code, result.output
     assert code == 2, log
     assert "unknown parameter 'strap.stifness' (did you mean strap.stiffness?)" in log
 
@@ -91,21 +77,20 @@ class MyPd(ControlLaw):
 '''
 
 
-def test_a_law_from_a_module_outside_the_repository_runs_and_is_recorded(ros_env, tmp_path):
+def test_a_law_from_a_module_outside_the_repository_runs_and_is_recorded(ulpes_run, tmp_path):
     law_file = tmp_path / "user_laws" / "my_pd.py"
     law_file.parent.mkdir()
     law_file.write_text(USER_LAW)
     run = tmp_path / "run"
-    code, log, _ = _run_sim(ros_env, tmp_path, "--duration", "1", "--law", "my_pd",
-                            "--set", f"inner_loop.laws.modules=['{law_file}']",
-                            "--set", "inner_loop.my_pd.kp=900",
-                            "--set", "inner_loop.model.strap_stiffness=[150, 150]",
-                            "--out", str(run))
+    result = ulpes_run(duration=1, law="my_pd", sets=[f"inner_loop.laws.modules=['{law_file}']",
+                                                     "inner_loop.my_pd.kp=900",
+                                                     "inner_loop.model.strap_stiffness=[150, 150]"],
+                       out=run, cwd=tmp_path, timeout=180)
+    code, log = result.exit_code, result.output
     assert code == 0, log
     difference = "inner_loop.model.strap_stiffness [150, 150] != plant.strap.stiffness [200, 200]"
     assert f"notice: the controllers' model differs from the plant: {difference}" in log
-    from ulpes_record.bag_reader import open_bag
-    laws = {m.law for _, _, m in open_bag(run / "bag").messages(["/ulpes/inner/state"])}
+    laws = {m.law for _, m in result.messages("/ulpes/inner/state")}
     assert laws == {"my_pd"}
     summary = json.loads((run / "summary.json").read_text())
     assert summary["law"] == "my_pd" and summary["model_differences"] == [difference]
@@ -131,43 +116,39 @@ class FailsInNode(ControlLaw):
 '''
 
 
-def test_a_node_that_exits_at_start_ends_run_sim_at_once_with_its_message(ros_env, tmp_path):
+def test_a_node_that_exits_at_start_ends_run_sim_at_once_with_its_message(ulpes_run,
+                                                                          tmp_path):
     law_file = tmp_path / "failing_law.py"
     law_file.write_text(FAILING_LAW)
     run = tmp_path / "run"
-    code, log, wall = _run_sim(ros_env, tmp_path, "--duration", "5", "--law", "fails_in_node",
-                               "--set", f"inner_loop.laws.modules=['{law_file}']",
-                               "--out", str(run))
+    result = ulpes_run(duration=5, law="fails_in_node",
+                       sets=[f"inner_loop.laws.modules=['{law_file}']"], out=run, cwd=tmp_path,
+                       timeout=180)
+    code, log = result.exit_code, result.output
     assert code == 1, log
-    assert wall < 30, log  # not the 60 s start-up time-out
+    assert result.wall_time < 30, log  # not the 60 s start-up time-out
     assert "node 'inner_loop' failed" in log and "this one refuses" in log
     assert "did not create its bag" not in log
     status = json.loads((run / "summary.json").read_text())["status"]
     assert status.startswith("failed: inner_loop: parameter error:") and "refuses" in status
 
 
-def test_a_diverged_run_has_status_diverged(ros_env, tmp_path):
+def test_a_diverged_run_has_status_diverged(ulpes_run, tmp_path):
     run = tmp_path / "run"
-    code, log, _ = _run_sim(ros_env, tmp_path, "--duration", "3", "--no-record",
-                            "--set", "plant.physics.max_joint_speed=0.3", "--out", str(run))
+    result = ulpes_run(duration=3, record=False, sets=["plant.physics.max_joint_speed=0.3"],
+                       out=run, cwd=tmp_path, timeout=180)
+    code, log = result.exit_code, result.output
     assert code == 3, log
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] == "diverged"
     assert "physics.max_joint_speed" in summary["diverged"]
 
 
-def test_a_command_line_override_wins_over_the_params_file(processes, ros_env):
-    args = node_command("inner_loop", REPO / "scenarios" / "case1.yaml",
-                        ["--ros-args", "-p", "law:=ipd"])
-    proc = processes.start(args, ros_env)
-    deadline = time.monotonic() + 30
-    lines = []
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if "inner loop ready" in line:
-            break
-    os.killpg(proc.pid, signal.SIGINT)
-    assert any("inner loop ready: law = ipd" in line for line in lines), "".join(lines)
+def test_a_command_line_override_wins_over_the_params_file(ulpes_graph):
+    """The inner loop alone (ulpes_testing's live graph), started as start_node.py starts it:
+    the effective parameter file (law: uptac, from case1) and a -p after it."""
+    with ulpes_graph(nodes=["inner_loop"], scenario=REPO / "scenarios" / "case1.yaml",
+                     ros_args={"inner_loop": ["--ros-args", "-p", "law:=ipd"]}) as g:
+        assert g.scenario.values["inner_loop"]["law"] == "uptac"  # what the file says
+        line = g.wait_for_log("inner_loop", "inner loop ready", timeout=30)
+    assert "inner loop ready: law = ipd" in line, g.run.log("inner_loop")

@@ -1,25 +1,21 @@
 """Seeing the run: robot description, frames and markers in a recorded bag (read with rosbags,
 not our code), the animation made from the bag alone, and the live Foxglove server."""
 import math
-import os
 import xml.etree.ElementTree as ET
 
 import pytest
 
 from conftest import REPO
-from test_run_sim import _read_with_rosbags, _register_schema_types, _run_sim
+from test_run_sim import _read_with_rosbags, _register_schema_types
 
 pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
-def two_second_run(tmp_path_factory):
-    env = dict(os.environ, ROS_DOMAIN_ID="45", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    out = tmp_path_factory.mktemp("vis") / "case1-uptac"
-    proc = _run_sim(out, env, "--no-plots", duration=2.0)
-    log, _ = proc.communicate(timeout=240)
-    assert proc.returncode == 0, log
-    return out / "bag", _read_with_rosbags(out / "bag")
+def two_second_run(ulpes_run):
+    run = ulpes_run(scenario="case1", law="uptac", duration=2.0, timeout=240)
+    assert run.exit_code == 0, run.output
+    return run.folder / "bag", _read_with_rosbags(run.folder / "bag")
 
 
 def _compose(transforms: dict, frame: str):
@@ -126,7 +122,7 @@ def test_animate_writes_a_gif_with_one_frame_per_25th_of_a_second(two_second_run
 
 
 @pytest.mark.parametrize("recorded", [True, False], ids=["from-the-recorder", "live-node"])
-def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
+def test_live_view_serves_the_graph_over_foxglove_websocket(ulpes_run, recorded):
     """run_sim --live: a headless client gets the server info, every channel with its ros2msg
     schema, and data frames that rosbags decodes (from the advertised schemas alone). Recorded
     runs serve it from the recorder, --no-record runs from the live node."""
@@ -141,11 +137,8 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     with socket.socket() as s:  # a free port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = dict(os.environ, ROS_DOMAIN_ID="46" if recorded else "47",
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    extra = () if recorded else ("--no-record",)
-    proc = _run_sim(tmp_path / "live", env, *extra, "--no-plots", "--live", str(port),
-                    duration=6.0)
+    running = ulpes_run.start(scenario="case1", law="uptac", duration=6.0, record=recorded,
+                              args=["--live", str(port)])
     wanted = ("/ulpes/plant/interaction", "/tf", "/robot_description", "/ulpes/inner/state")
 
     async def client():
@@ -180,10 +173,9 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
                     frames.setdefault(subs[sub_id]["topic"], []).append((log_time, data[13:]))
             return info, channels, frames
 
-    try:
+    with running:
         info, channels, frames = asyncio.run(asyncio.wait_for(client(), 120))
-    finally:
-        proc.wait(timeout=120)
+        run = running.result(timeout=120)
     assert info["op"] == "serverInfo"
     for topic in wanted:
         c = channels[topic]
@@ -208,11 +200,11 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(tmp_path, recorded):
     # published before we subscribed: replayed for the late client
     urdf = store.deserialize_cdr(frames["/robot_description"][0][1], "std_msgs/msg/String").data
     assert ET.fromstring(urdf).get("name") == "ulpes"
-    assert proc.returncode == 0
-    logs = {p.name for p in (tmp_path / "live" / "logs").iterdir()}
+    assert run.exit_code == 0, run.output
+    logs = {p.name for p in (run.folder / "logs").iterdir()}
     assert ("live.log" in logs) != recorded
     if recorded:  # the live view did not disturb the recording
-        msgs = _read_with_rosbags(tmp_path / "live" / "bag")
+        msgs = _read_with_rosbags(run.folder / "bag")
         assert len(msgs["/ulpes/plant/interaction"]) == 6000
 
 
