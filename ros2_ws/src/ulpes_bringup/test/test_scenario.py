@@ -54,6 +54,43 @@ def test_a_partial_file_is_completed_and_keeps_run_sims_own_settings(tmp_path):
     assert all(set(sec) == {"ros__parameters"} for sec in doc.values())
 
 
+def test_a_partial_graph_waits_only_for_publishers_that_will_exist(tmp_path):
+    """ulpes_testing's live graph: the plant and the recorder, driven by a user's controller
+    (it publishes the torque command); no outer loop, so nobody waits for its reference."""
+    args = run.parse_args(["--duration", "1"])
+    s = run.build_scenario(args, REPO)
+    default_ready = list(s.values["recorder"]["ready.wait_for_topics"])
+    run.apply_run_settings(s.values, args, tmp_path, s.name, nodes=["plant", "recorder"],
+                           wait_for=["/ulpes/exo/torque_command"])
+    assert s.values["plant"]["startup.wait_for_publishers"] == [
+        "/ulpes/exo/torque_command", "/ulpes/recorder/ready"]
+    ready = s.values["recorder"]["ready.wait_for_topics"]
+    assert set(ready) == {"/clock", "/ulpes/exo/joint_states", "/ulpes/patient/joint_states",
+                          "/ulpes/plant/interaction", "/diagnostics",
+                          "/ulpes/exo/torque_command"}
+    assert ready == [t for t in default_ready if t in ready]  # the recorder's own order
+    # without a recorder nothing waits for its ready topic; the inner loop alone waits for none
+    s = run.build_scenario(args, REPO)
+    run.apply_run_settings(s.values, args, tmp_path, s.name, nodes=["inner_loop", "plant"])
+    assert s.values["plant"]["startup.wait_for_publishers"] == ["/ulpes/exo/torque_command"]
+    assert s.values["inner_loop"]["startup.wait_for_publishers"] == []
+    # the whole graph (run_sim): what it always was
+    s = run.build_scenario(args, REPO)
+    run.apply_run_settings(s.values, args, tmp_path, s.name)
+    assert s.values["plant"]["startup.wait_for_publishers"] == [
+        "/ulpes/exo/torque_command", "/ulpes/outer/assist_reference", "/ulpes/recorder/ready"]
+    assert s.values["recorder"]["ready.wait_for_topics"] == default_ready
+
+
+def test_run_status_and_exit_codes():
+    assert run.run_status(None, None, False) == "ok"
+    assert run.run_status(None, "diverged: |θ̇| > 0.3", False) == "diverged"
+    assert run.run_status(("inner_loop", "exited: killed"), None, False) == \
+        "failed: inner_loop: exited: killed"
+    assert run.run_status(("inner_loop", "x"), "d", True) == "interrupted"
+    assert run.EXIT_STATUS == {"ok": 0, "failed": 1, "diverged": 3, "interrupted": 130}
+
+
 def test_a_partial_file_with_a_bad_value_is_refused_naming_it(tmp_path):
     part = _write(tmp_path, "plant_only.yaml",
                   "plant:\n  ros__parameters:\n    exo.length: [-0.3, 0.28]\n")
