@@ -146,15 +146,21 @@ from my_controller import MyController  # the worked example's node, here in the
 HERE = Path(__file__).parent
 
 
-def test_an_in_process_node_drives_the_plant(ulpes_graph):
-    with ulpes_graph(nodes=["plant", "recorder"], duration=0.5) as g:
+def test_an_in_process_node_drives_the_one_process_plant(ulpes_graph):
+    with ulpes_graph(nodes=["plant", "recorder"], duration=0.5, composition="one-process") as g:
         g.add_node(MyController(context=g.context))
         assert "ulpes" in g.wait_for_topic("/robot_description").data
         assert g.wait_for_step(100) >= 100
+        assert "publishing step 0" in g.wait_for_log("plant", "start-up condition met")
         g.wait_for_end()
-    assert g.run.ok and g.run.metrics["deadline_misses"] == 0, g.run.status
-    assert g.run.metrics["commands_not_accepted"] == 0
-    assert "my_controller" not in g.run.logs  # in-process: no log file of its own
+    run = g.run
+    assert run.ok and run.metrics["deadline_misses"] == 0, run.status
+    assert run.metrics["commands_not_accepted"] == 0
+    # the hosted recorder keeps step with the plant: every command of my node is in the bag
+    assert run.metrics["missing_steps"]["/ulpes/exo/torque_command"] == 0
+    assert len(run.columns("/ulpes/exo/torque_command")["header.stamp"]) >= 500
+    assert set(run.logs) >= {{"plant", "recorder"}} and "my_controller" not in run.logs
+    assert "run finished (duration reached)" in run.log("plant")
     assert not processes_of(g.folder)
 
 

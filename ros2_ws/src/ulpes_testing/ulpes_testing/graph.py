@@ -138,14 +138,19 @@ class Graph:
 
     def __init__(self, folder: Path, nodes=("plant", "recorder"), scenario=None, law=None,
                  duration=None, seed=None, params=(), sets=(), *, wait_for=None,
-                 ros_args=None, domain_range=None, domain_wait: float = 300.0):
-        from ulpes_bringup.nodes import NODES
+                 ros_args=None, composition: str = "per-node", domain_range=None,
+                 domain_wait: float = 300.0):
+        from ulpes_bringup.nodes import COMPOSITIONS, NODES
 
         unknown = [n for n in nodes if n not in NODES]
         if unknown:
             raise ValueError(f"unknown node(s) {unknown}: the graph's nodes are {list(NODES)}")
+        if composition not in COMPOSITIONS:
+            raise ValueError(f"composition {composition!r}: one of {COMPOSITIONS}")
         self.folder = Path(folder).resolve()
         self.nodes = [n for n in NODES if n in nodes]
+        self.composition = composition
+        self._hosted: list[str] = []  # the nodes of the one-process graph's process
         if wait_for is None:
             wait_for = (USER_CONTROLLER_TOPICS if "plant" in self.nodes
                         and "inner_loop" not in self.nodes else ())
@@ -202,13 +207,42 @@ class Graph:
         self._t0 = time.monotonic()
         self._started = True
         try:
-            for name in self.nodes:
-                argv = node_command(name, self.params_file, self.ros_args.get(name, ()))
+            for name, argv in self._plan(node_command):
                 self.processes[name] = NodeProcess(name, argv, self.env, self.folder / "logs")
         except BaseException:
             self.stop(raise_failure=False)
             raise
         return self
+
+    def _plan(self, node_command) -> list[tuple[str, list[str]]]:
+        """[(process name, argv)]: a process per node, or (one-process) the graph's nodes in
+        one process (``ulpes_bringup.composition``; the recorder too, as run_sim hosts it)."""
+        from ulpes_bringup.nodes import GRAPH_NODES, GRAPH_PROCESS, graph_command, qualify_overrides
+
+        if self.composition == "per-node":
+            return [(n, node_command(n, self.params_file, self.ros_args.get(n, ())))
+                    for n in self.nodes]
+        self._hosted = [n for n in self.nodes if n in GRAPH_NODES or n == "recorder"]
+        extra = [a for n in self._hosted for a in qualify_overrides(
+            n, [x for x in self.ros_args.get(n, ()) if x != "--ros-args"])]
+        return [(GRAPH_PROCESS, graph_command(self._hosted, self.params_file, extra))]
+
+    def _process_of(self, node: str) -> str:
+        """The process that runs ``node`` (one-process: the graph's)."""
+        from ulpes_bringup.nodes import GRAPH_PROCESS
+
+        return GRAPH_PROCESS if node in self._hosted else node
+
+    def _log_of(self, name: str) -> str:
+        """The log of node or process ``name`` so far (a hosted node: its tagged lines)."""
+        from .runs import split_tagged_log
+
+        proc = self.processes[self._process_of(name)]
+        try:
+            text = proc.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return split_tagged_log(text).get(name, "") if name in self._hosted else text
 
     def __enter__(self) -> Graph:
         return self.start()
@@ -266,7 +300,7 @@ class Graph:
             code = p.poll()
             if code is None or name in self._reported:
                 continue
-            if name == "plant" and code in (0, EXIT_DIVERGED):
+            if name == self._process_of("plant") and code in (0, EXIT_DIVERGED):
                 continue
             if code == 0 and name in self._own:
                 continue
@@ -297,7 +331,7 @@ class Graph:
 
     def _plant_ended(self) -> str | None:
         """Why the plant stopped ("duration reached", "diverged: ...") or None while it runs."""
-        plant = self.processes.get("plant")
+        plant = self.processes.get(self._process_of("plant"))
         if plant is None or plant.poll() is None:
             return None
         line = next((ln for ln in reversed(plant.tail) if "run finished" in ln), "")
@@ -323,8 +357,9 @@ class Graph:
             time.sleep(0.02)
 
     def _where(self) -> str:
-        plant = self.processes.get("plant")
-        lines = "\n    ".join(plant.tail) if plant is not None else "(no plant)"
+        if "plant" not in self.nodes:
+            return "(no plant in this graph)"
+        lines = "\n    ".join(self._log_of("plant").rstrip().splitlines()[-25:])
         return f"the plant's last log lines:\n    {lines}"
 
     @property
@@ -350,7 +385,8 @@ class Graph:
         def reached():
             if observer.clock_ns >= target:
                 return observer.clock_ns // dt_ns
-            if self.processes["plant"].poll() == 0 and self.steps is not None \
+            if self.processes[self._process_of("plant")].poll() == 0 \
+                    and self.steps is not None \
                     and k <= self.steps:  # it finished: every step was published
                 return self.steps
             return None
@@ -368,16 +404,13 @@ class Graph:
 
     def wait_for_log(self, name: str, text: str, timeout: float = 30.0) -> str:
         """Wait for a line containing ``text`` in the log of node or process ``name``."""
-        if name not in self.processes:
-            raise GraphError(f"no process {name!r} in this graph ({list(self.processes)})")
-        log = self.processes[name].log_path
+        self.start()
+        if name not in self.processes and name not in self._hosted:
+            raise GraphError(f"no node or process {name!r} in this graph "
+                             f"({self.nodes + sorted(self._own)})")
 
         def line():
-            try:
-                text_ = log.read_text(errors="replace")
-            except OSError:
-                return None
-            return next((ln for ln in text_.splitlines() if text in ln), None)
+            return next((ln for ln in self._log_of(name).splitlines() if text in ln), None)
         return self._wait(f"{text!r} in the log of {name}", line, timeout, ended_ok=True)
 
     def wait_for_end(self, timeout: float | None = None) -> str:
@@ -403,7 +436,7 @@ class Graph:
 
         dead = self._dead()
         message = self._death_message(dead[0]) if dead is not None else None
-        plant = self.processes.get("plant")
+        plant = self.processes.get(self._process_of("plant")) if "plant" in self.nodes else None
         plant_code = plant.poll() if plant is not None else None
         try:
             stop_all(self.processes)
@@ -423,7 +456,7 @@ class Graph:
             summary = {"scenario": self.scenario.name,
                        "law": (self.scenario.values.get("inner_loop", {}).get("law")
                                if "inner_loop" in self.nodes else None),
-                       "run_folder": str(self.folder), "composition": "per-node",
+                       "run_folder": str(self.folder), "composition": self.composition,
                        "nodes": self.nodes, "processes": sorted(self._own), "status": status,
                        "wall_time": wall, "domain": getattr(self, "domain", None)}
             if diverged:
@@ -454,18 +487,21 @@ class GraphFactory:
 
     def __call__(self, nodes=("plant", "recorder"), scenario=None, law=None, duration=None,
                  seed=None, params=(), sets=(), *, wait_for=None, ros_args=None,
-                 domain_range=None, domain_wait: float = 300.0, out=None) -> Graph:
+                 composition: str = "per-node", domain_range=None, domain_wait: float = 300.0,
+                 out=None) -> Graph:
         """A graph of ``nodes`` (any of recorder, outer_loop, inner_loop, plant) with run_sim's
         parameters (``scenario``, ``law``, ``duration``, ``seed``, ``params``, ``sets``: as
         ``ulpes_run``). ``wait_for``: topics your own processes publish, which step 0 waits
         for (default: the torque command when the plant runs without the inner loop).
         ``ros_args``: {node: ["-p", "name:=value", ...]} added to a node's command line (wins
-        over the parameter file). ``out``: the run folder (default: under the test's
-        ``tmp_path``)."""
+        over the parameter file). ``composition``: ``per-node`` (a process per node, as
+        ``start_node.py`` starts them) or ``one-process`` (the nodes in one process on one
+        executor, as run_sim's default; the recorder keeps step with the plant). ``out``: the
+        run folder (default: under the test's ``tmp_path``)."""
         folder = Path(out) if out is not None else self.base / f"graph{next(self._count)}"
         graph = Graph(folder, nodes, scenario, law, duration, seed, params, sets,
-                      wait_for=wait_for, ros_args=ros_args, domain_range=domain_range,
-                      domain_wait=domain_wait)
+                      wait_for=wait_for, ros_args=ros_args, composition=composition,
+                      domain_range=domain_range, domain_wait=domain_wait)
         self.graphs.append(graph)
         return graph
 
