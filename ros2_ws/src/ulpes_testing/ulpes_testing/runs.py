@@ -297,11 +297,11 @@ class RunningRun:
         deadline = time.monotonic() + timeout
         while True:
             found = cond()
-            if found:
+            if found is not None:
                 return found
             if not self.running():
                 found = cond()
-                if found:
+                if found is not None:
                     return found
                 raise GraphError(f"run_sim ended (exit status {self.process.poll()}) before "
                                  f"{what}; its last lines:\n    " + _tail(self.output))
@@ -311,8 +311,8 @@ class RunningRun:
             time.sleep(0.05)
 
     def wait_for_sim_time(self, seconds: float, timeout: float = 120.0) -> float:
-        """Wait until the plant has logged a sim time ≥ ``seconds`` (it logs one line per sim
-        second; returns the sim time seen)."""
+        """Wait until the plant has logged a sim time ≥ ``seconds`` (it logs a line every
+        ``diagnostics.period``, 1 s of sim time by default; returns the sim time seen)."""
         def reached():
             times = [float(v) for v in re.findall(r"sim_time=([0-9.]+)", self._plant_log())]
             return max(times) if times and max(times) >= seconds - 1e-9 else None
