@@ -129,14 +129,15 @@ def recorder_ready_topics(nodes, visualization: bool = True, recorded=None) -> l
             if wanted is None or t.name in wanted]
 
 
-def startup_topics(node: str, nodes, record: bool) -> list[str]:
+def startup_topics(node: str, nodes, record: bool, others=()) -> list[str]:
     """The topics ``node`` waits for publishers of before its first step (the plant) or answer
     (the others): its inputs published by another running node that is not the plant (the plant
-    is the one that starts the step), plus, for the plant of a recorded run, the recorder's
-    ready topic."""
-    running = set(nodes)
-    found = [t for t in SUBSCRIBED.get(node, ())
-             if TOPICS[t].publisher in running and TOPICS[t].publisher not in (node, "plant")]
+    is the one that starts the step) or by ``others`` (topics a process outside the table
+    publishes, e.g. a user's own controller), plus, for the plant of a recorded run, the
+    recorder's ready topic."""
+    running, others = set(nodes), set(others)
+    found = [t for t in SUBSCRIBED.get(node, ()) if t in others or (
+        TOPICS[t].publisher in running and TOPICS[t].publisher not in (node, "plant"))]
     if node == "plant" and record:
         found.append(RECORDER_READY)
     return found
