@@ -12,6 +12,7 @@ from ulpes_control.laws.base import (
     LawContext,
     LawInputs,
     LawOutput,
+    Tunable,
     all_law_params,
     available_laws,
     law_class,
@@ -21,5 +22,5 @@ from ulpes_control.laws.base import (
 )
 
 __all__ = ["CONTEXT_PARAMS", "ENTRY_POINT_GROUP", "load_laws", "ControlLaw", "LawContext",
-           "LawInputs", "LawOutput", "all_law_params", "available_laws", "law_class", "make_law",
-           "register_law"]
+           "LawInputs", "LawOutput", "Tunable", "all_law_params", "available_laws", "law_class",
+           "make_law", "register_law"]

@@ -16,7 +16,12 @@ register it by name::
             return self.output(inputs, tau)
 
 Once the module defining it is imported, ``law: my_pd`` is a valid inner-loop parameter and its
-``PARAMS`` are part of the inner-loop parameter table. The inner loop imports it for you when it is
+``PARAMS`` are part of the inner-loop parameter table. ``TUNABLE`` (optional) names the control
+gains among them that a tuner may change, each with a search range inside the parameter's valid
+range and a scale (:class:`Tunable`; ``scripts/tune.py`` searches exactly these)::
+
+        TUNABLE = (Tunable("my_pd.kp", 1.0, 1e4, "log"),)
+ The inner loop imports it for you when it is
 named in its parameter ``laws.modules`` (a module name on the Python path or a ``.py`` file) or
 offered by an installed package in the entry-point group ``ulpes_control.laws``
 (:func:`load_laws`).
@@ -121,6 +126,59 @@ class LawOutput:
     funnel_violation: tuple[bool, ...]
 
 
+@dataclass(frozen=True)
+class Tunable:
+    """A control gain of a law that a tuner may change: the law's parameter ``name`` (one of its
+    ``PARAMS``, a number or a per-joint array of numbers: one search dimension per element),
+    searched over [``low``, ``high``] on a ``"log"`` or ``"linear"`` scale. The range must lie
+    inside the parameter's valid range (checked when the law is registered); a log scale needs
+    ``low`` > 0. Funnels, the plant and the scenario are never a law's parameters, so they are
+    never tuned."""
+
+    name: str
+    low: float
+    high: float
+    scale: str = "log"
+
+
+SCALES = ("log", "linear")
+
+
+def check_tunable(law: str, params: tuple[ParamSpec, ...], tunable) -> None:
+    """ValueError unless every :class:`Tunable` of ``law`` names one of its numeric ``params``
+    once, with low < high, both in the parameter's valid range, and a known scale."""
+    specs = {s.name: s for s in params}
+    seen = set()
+    for t in tunable:
+        where = f"law {law!r}: TUNABLE {getattr(t, 'name', t)!r}"
+        if not isinstance(t, Tunable):
+            raise ValueError(f"{where} must be a Tunable")
+        spec = specs.get(t.name)
+        if spec is None:
+            raise ValueError(f"{where} is not one of the law's PARAMS")
+        if t.name in seen:
+            raise ValueError(f"{where} is declared twice")
+        seen.add(t.name)
+        numeric = (spec.choices is None and not isinstance(spec.default, (bool, str))
+                   and not spec.is_string_array)
+        if not numeric or isinstance(spec.default, int):
+            raise ValueError(f"{where}: only float parameters (or float arrays) can be tuned")
+        if t.scale not in SCALES:
+            raise ValueError(f"{where}: scale {t.scale!r} is not one of {', '.join(SCALES)}")
+        bounds = []
+        for x in (t.low, t.high):
+            try:
+                spec.check([x] * (spec.length or 1) if spec.is_array else x)
+                bounds.append(float(x))
+            except (ParameterError, TypeError):
+                raise ValueError(f"{where}: search bound {x!r} is outside the valid range "
+                                 f"{spec.allowed()}") from None
+        if not bounds[0] < bounds[1]:
+            raise ValueError(f"{where}: needs low < high, got [{t.low!r}, {t.high!r}]")
+        if t.scale == "log" and bounds[0] <= 0.0:
+            raise ValueError(f"{where}: a log scale needs low > 0, got {t.low!r}")
+
+
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 _REGISTRY: dict[str, type[ControlLaw]] = {}
 
@@ -136,6 +194,8 @@ class ControlLaw:
 
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
+    #: the control gains among PARAMS a tuner may change (:class:`Tunable`); () = none
+    TUNABLE: ClassVar[tuple[Tunable, ...]] = ()
     USES_AUXILIARY: ClassVar[bool] = False
 
     def __init__(self, params: Mapping[str, Any], common: LawContext):
@@ -179,7 +239,8 @@ class ControlLaw:
 def register_law(name: str):
     """Class decorator: register a ControlLaw subclass under ``name`` (lowercase identifier).
 
-    Its PARAMS must all be named ``<name>.<something>``. Registering a second class under a
+    Its PARAMS must all be named ``<name>.<something>`` and its TUNABLE must pass
+    :func:`check_tunable`. Registering a second class under a
     taken name raises ValueError (re-registering the same class, e.g. on reload, is allowed)."""
     if not _NAME.match(name):
         raise ValueError(f"law name {name!r} must be a lowercase identifier")
@@ -191,6 +252,7 @@ def register_law(name: str):
             if not spec.name.startswith(name + "."):
                 raise ValueError(f"law {name!r}: parameter {spec.name!r} must be named "
                                  f"'{name}.<parameter>'")
+        check_tunable(name, tuple(cls.PARAMS), tuple(cls.TUNABLE))
         known = _REGISTRY.get(name)
         if known is not None and known.__qualname__ != cls.__qualname__:
             raise ValueError(f"a control law named {name!r} is already registered ({known})")

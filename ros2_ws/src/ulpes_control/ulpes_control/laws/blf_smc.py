@@ -22,7 +22,13 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
+from ulpes_control.laws.base import (
+    ControlLaw,
+    LawInputs,
+    LawOutput,
+    Tunable,
+    register_law,
+)
 
 _HALF_PI = 0.5 * math.pi
 
@@ -52,6 +58,13 @@ class BlfSmc(ControlLaw):
                   "", 0.0, math.inf, low_open=True),
         ParamSpec("blf_smc.use_tde", False, "place (4.2) in the ultra-local model with TDE "
                   "(tau = (theta_r'' - F_hat + u)/alpha) instead of using u as the torque", ""),
+    )
+    #: the gains a tuner may change (scripts/tune.py); the powers r1-r3, a, the barrier exponent
+    #: are the law's structure, and H only scales G (G/H), so G alone is searched
+    TUNABLE = (
+        Tunable("blf_smc.beta1", 0.5, 500.0, "log"),
+        Tunable("blf_smc.beta2", 1.0, 1e4, "log"),
+        Tunable("blf_smc.switching_gain", 0.01, 100.0, "log"),
     )
 
     def __init__(self, params, common):

@@ -9,7 +9,13 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
+from ulpes_control.laws.base import (
+    ControlLaw,
+    LawInputs,
+    LawOutput,
+    Tunable,
+    register_law,
+)
 
 
 @register_law("ipd")
@@ -21,6 +27,11 @@ class Ipd(ControlLaw):
                   0.0, math.inf),
         ParamSpec("ipd.kd", 50.0, "K_d in (4.3): derivative gain (Case 2: 50)", "1/s",
                   0.0, math.inf),
+    )
+    #: the gains a tuner may change (scripts/tune.py)
+    TUNABLE = (
+        Tunable("ipd.kp", 10.0, 1e5, "log"),
+        Tunable("ipd.kd", 1.0, 1000.0, "log"),
     )
 
     def __init__(self, params, common):

@@ -26,7 +26,13 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec
-from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
+from ulpes_control.laws.base import (
+    ControlLaw,
+    LawInputs,
+    LawOutput,
+    Tunable,
+    register_law,
+)
 
 
 @register_law("tde_smc")
@@ -51,6 +57,15 @@ class TdeSmc(ControlLaw):
         ParamSpec("tde_smc.band", 1e-4, "e0: half-width of the band where rho(e) is the C^1 "
                   "polynomial blend (not given by the paper)", "rad", 0.0, math.inf,
                   low_open=True),
+    )
+    #: the gains a tuner may change (scripts/tune.py); the powers beta, gamma and the blend band
+    #: are the law's structure
+    TUNABLE = (
+        Tunable("tde_smc.r1", 1.0, 1000.0, "log"),
+        Tunable("tde_smc.r2", 0.01, 100.0, "log"),
+        Tunable("tde_smc.sigma", 0.005, 10.0, "log"),
+        Tunable("tde_smc.mu1", 1.0, 1e4, "log"),
+        Tunable("tde_smc.mu2", 0.1, 1000.0, "log"),
     )
 
     def __init__(self, params, common):

@@ -59,7 +59,13 @@ from __future__ import annotations
 import math
 
 from ulpes_common.paramspec import ParamSpec, require
-from ulpes_control.laws.base import ControlLaw, LawInputs, LawOutput, register_law
+from ulpes_control.laws.base import (
+    ControlLaw,
+    LawInputs,
+    LawOutput,
+    Tunable,
+    register_law,
+)
 
 _HALF_PI = 0.5 * math.pi
 
@@ -93,6 +99,13 @@ class Uptac(ControlLaw):
         ParamSpec("uptac.adaptive_limit", 1000.0, "projection bound |zeta_hat| <= limit of the "
                   "adaptive estimate (3.47) (safety net against wind-up)", "rad/s^2",
                   0.0, math.inf, low_open=True),
+    )
+    #: the gains a tuner may change (scripts/tune.py): the base gain and the adaptation rate;
+    #: the homogeneity powers p, sigma, r1, eps (coupled by p >= sigma >= r1 > 3 eps) and the
+    #: safety settings (s2 floor, leakage, projection) are the law's structure, not gains
+    TUNABLE = (
+        Tunable("uptac.lambda0", 0.5, 500.0, "log"),
+        Tunable("uptac.eta", 0.01, 100.0, "log"),
     )
 
     def __init__(self, params, common):
