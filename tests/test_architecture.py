@@ -1,9 +1,10 @@
 """The import rules of docs/architecture.md: math apart from plumbing.
 
-Every module of ulpes_common, ulpes_sim, ulpes_control and ulpes_record is pure (no rclpy, no
-rcl_interfaces, no message package, not even inside a function) unless it is one of the ROS
-adapters listed here and in the package map; a new module is pure until it is added to the list.
-The packages import each other only downwards: common <- sim, control, record <- bringup.
+Every module of ulpes_common, ulpes_sim, ulpes_control, ulpes_record and ulpes_experiments is
+pure (no rclpy, no rcl_interfaces, no message package, not even inside a function) unless it is
+one of the ROS adapters listed here and in the package map; a new module is pure until it is
+added to the list. The packages import each other only downwards: common <- sim, control,
+record <- bringup <- experiments.
 """
 from __future__ import annotations
 
@@ -27,6 +28,9 @@ ALLOWED = {
     "ulpes_sim": {"ulpes_common"},
     "ulpes_control": {"ulpes_common"},
     "ulpes_record": {"ulpes_common"},
+    # studies never talk ROS (each run is a run_sim process): pure, above bringup
+    "ulpes_experiments": {"ulpes_common", "ulpes_sim", "ulpes_control", "ulpes_record",
+                          "ulpes_bringup"},
 }
 ROS = ("rclpy", "rcl_interfaces", "ulpes_msgs")
 

@@ -32,6 +32,7 @@ MODULE_KEYS = {
     "zstandard": "mcap-ros2-support",
     "lz4": "mcap-ros2-support",
     "ray": "python3-ray-pip",  # Ray core, the studies' engine (ulpes_experiments)
+    "optuna": "python3-optuna-pip",  # the tuner's sampler (ulpes_experiments.tune)
     "foxglove": "python3-foxglove-sdk-pip",
 }
 

@@ -18,6 +18,7 @@
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import socket
@@ -96,6 +97,13 @@ def use_token_auth() -> None:
             os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")
             or (Path.home() / ".ray" / "auth_token").is_file()):
         os.environ["RAY_AUTH_MODE"] = "token"
+
+
+def free_slots() -> int:
+    """Graph slots of the connected cluster not in use now (at least 1)."""
+    import ray
+
+    return max(1, int(ray.available_resources().get(GRAPH_SLOTS, 0)))
 
 
 def describe() -> str:
@@ -218,14 +226,25 @@ class Progress:
 
 
 # ----- a study ---------------------------------------------------------------------------------
+class _Silent:
+    """A stream that drops what is written (a study that prints its own progress)."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
 def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
-             serial: bool = False, stream=None) -> list[dict]:
+             serial: bool = False, stream=None, quiet: bool = False) -> list[dict]:
     """Run every job as a Ray task (connect first); the summaries in job order. Reused runs
     (same key, finished) are not submitted. KeyboardInterrupt cancels everything outstanding,
-    shuts a local instance down and propagates."""
+    shuts a local instance down and propagates. ``quiet``: no progress line per run (a study
+    that shows its own); the cancellation notice is still written."""
     import ray
 
-    progress = Progress(study, len(jobs), stream)
+    progress = Progress(study, len(jobs), _Silent() if quiet else stream)
     results: list[dict | None] = [None] * len(jobs)
     todo = []
     for i, job in enumerate(jobs):
@@ -258,7 +277,7 @@ def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
                 progress.show()
     except KeyboardInterrupt:
         progress.close()
-        cancel(list(pending), stream=progress.stream)
+        cancel(list(pending), stream=stream)
         raise
     finally:
         progress.close()
@@ -323,10 +342,14 @@ def start(args, study: str, stream=None) -> None:
     stream.flush()
 
 
-def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
-    """A study's runs with the command line's engine options: connect, run, disconnect (a local
-    instance is shut down). Ctrl-C, SIGTERM (a batch system, `kill`) and SIGINT also when the
-    shell started the study in the background with SIGINT ignored: cancel, clean up, exit 130."""
+@contextlib.contextmanager
+def session(study: str, args, interrupted: str = "nothing written"):
+    """Connected to Ray with the command line's engine options for the ``with`` block, then
+    disconnected (a local instance is shut down). Ctrl-C, SIGTERM (a batch system, `kill`) and
+    SIGINT also when the shell started the study in the background with SIGINT ignored: the
+    runs outstanding in :func:`run_jobs` are cancelled, Ray is shut down, ``<study>:
+    interrupted; outstanding runs cancelled, <interrupted>`` is printed and the process exits
+    with status 130."""
     import signal
 
     def interrupt(signum, frame):
@@ -336,10 +359,17 @@ def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
         signal.signal(sig, interrupt)
     try:
         start(args, study)
-        return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial)
+        yield
     except KeyboardInterrupt:
         shutdown()
-        sys.stderr.write(f"{study}: interrupted; outstanding runs cancelled, nothing written\n")
+        sys.stderr.write(f"{study}: interrupted; outstanding runs cancelled, {interrupted}\n")
         raise SystemExit(130) from None
     finally:
         shutdown()
+
+
+def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
+    """A study's runs with the command line's engine options (:func:`session`): connect, run,
+    disconnect; Ctrl-C cancels, cleans up and exits 130."""
+    with session(study, args):
+        return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial)

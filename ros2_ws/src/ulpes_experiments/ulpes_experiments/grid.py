@@ -97,7 +97,9 @@ def violations_by_cycle(t, violation, cycle, cycle_duration, t_d: float) -> dict
 
 def run_analysis(summary: dict) -> dict:
     """A Job's ``analyse``: :func:`metrics.bag_extras` (funnel use, steps at the limit), the
-    share of the steps after T_d at the limit per joint, and :func:`violations_by_cycle`."""
+    share of the steps after T_d at the limit per joint, :func:`violations_by_cycle`, the number
+    of steps after T_d (``steps_after_Td``) and the funnel's width μ_el + μ_eu per joint there
+    (``funnel_width_after_Td``, the median: after T_d the funnels are at their steady μ∞)."""
     from ulpes_record.bag_reader import Bag
 
     t_d = float((summary.get("metrics") or {}).get("settling_time") or 0.5)
@@ -107,7 +109,12 @@ def run_analysis(summary: dict) -> dict:
         d = M.aligned(cols)
         out.update(violations_by_cycle(d["t"], d["violation"], d["cycle"], d["cycle_duration"],
                                        t_d))
-        n_after = int((d["t"] >= d["t"][0] + t_d - 1e-12).sum()) if len(d["t"]) else 0
+        after = (d["t"] >= d["t"][0] + t_d - 1e-12) if len(d["t"]) else np.zeros(0, bool)
+        n_after = int(after.sum())
+        out["steps_after_Td"] = n_after
+        if n_after:
+            out["funnel_width_after_Td"] = [float(v) for v in np.median(
+                d["lower"][after] + d["upper"][after], axis=0)]
         if n_after and out.get("limited_steps_after_Td"):
             out["limited_share_after_Td"] = [v / n_after for v in out["limited_steps_after_Td"]]
     return out

@@ -17,6 +17,10 @@ PARAMETERS: dict[str, tuple[str, str]] = {
     "uptac_epsilon": ("inner_loop", "uptac.epsilon"),     # UPTAC ε
     "settling_time": ("inner_loop", "funnel.predefined_time"),  # T_d [s]
     "handover": ("outer_loop", "handover.enabled"),       # smooth cycle hand-over
+    "mass_spread": ("plant", "uncertainty.mass_spread"),  # Table 4 spread drawn by the seed
+    "angle_noise": ("plant", "noise.angle_amplitude"),    # measurement noise drawn by the seed
+    "velocity_noise": ("plant", "noise.velocity_amplitude"),
+    "initial_mode": ("plant", "initial.mode"),            # "random": the seed draws θ_p(0)
     "law": ("inner_loop", "law"),
     "seed": ("plant", "seed"),
     "duration": ("plant", "duration"),

@@ -1,0 +1,297 @@
+"""The tuner's pure parts (no ROS, no runs): the search space from the laws' declarations, the
+objective on fixed summaries (failed and diverged runs too), trial records, the overlay and
+run_sim's check of it, the resume bookkeeping and the replay of a study, the set-up checks."""
+import io
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from ulpes_experiments import objective as O
+from ulpes_experiments import tune
+from ulpes_experiments.runner import TAG
+
+LAWS = ("uptac", "tde_smc", "blf_smc", "ipd")
+
+
+# ----- search space -----------------------------------------------------------------------------
+def test_the_search_space_is_the_laws_declaration():
+    from ulpes_control.laws import law_class
+
+    space = tune.search_space("uptac")
+    assert [d.key for d in space] == ["uptac.lambda0[0]", "uptac.lambda0[1]", "uptac.eta"]
+    assert all(d.log for d in space) and space[0].index == 0 and space[2].index is None
+    for law in LAWS:
+        params = {t.name for t in law_class(law).TUNABLE}
+        assert {d.param for d in tune.search_space(law)} == params
+        dists = tune.distributions(tune.search_space(law))
+        assert all(dist.log for dist in dists.values())
+    with pytest.raises(Exception, match="law"):
+        tune.search_space("no_such_law")
+
+
+def test_gains_and_points_round_trip():
+    space = tune.search_space("uptac")
+    base = {"uptac.lambda0": [10.0, 10.0], "uptac.eta": 1.0}
+    gains = tune.gains_of({"uptac.lambda0[0]": 3.0, "uptac.lambda0[1]": 40.0,
+                           "uptac.eta": 0.5}, space, base)
+    assert gains == {"uptac.lambda0": [3.0, 40.0], "uptac.eta": 0.5}
+    assert base["uptac.lambda0"] == [10.0, 10.0]  # not changed in place
+    assert tune.point_of(gains, space) == {"uptac.lambda0[0]": 3.0, "uptac.lambda0[1]": 40.0,
+                                           "uptac.eta": 0.5}
+    assert tune.inside(tune.point_of(base, space), space)
+    assert not tune.inside({"uptac.lambda0[0]": 1e4, "uptac.lambda0[1]": 1.0,
+                            "uptac.eta": 1.0}, space)
+
+
+@pytest.mark.parametrize("scenario", ["case1", "case3"])
+def test_the_papers_gains_are_inside_the_search_space(scenario, scenarios_dir):
+    """So trial 0 of every law is the paper's gains."""
+    args = tune.parser(scenarios_dir.parent).parse_args(["--scenario", scenario, "--trials", "3"])
+    ctx = tune.setup(args, scenarios_dir.parent)
+    for law in LAWS:
+        assert tune.inside(tune.point_of(ctx.paper[law], ctx.spaces[law]), ctx.spaces[law])
+    assert ctx.paper["uptac"] == {"uptac.lambda0": [10.0, 10.0], "uptac.eta": 1.0}
+    assert ctx.paper["ipd"] == {"ipd.kp": 4000.0, "ipd.kd": 50.0}
+
+
+# ----- objective --------------------------------------------------------------------------------
+def _summary(status="ok", e=(1e-4, 2e-4), viol=(0, 100), lim=(50, 0), width=(1e-3, 2e-3),
+             n=1000, reason=""):
+    return {TAG: {"status": status, "reason": reason, "wall_time": 1.0},
+            "run_folder": "/r",
+            "metrics": {"mean_abs_tracking_error_after_settling": list(e),
+                        "funnel_violations_after_settling": list(viol),
+                        "max_abs_motor_torque": [5.0, 9.0], "torque_limit": [20.0, 10.0]},
+            "analysis": {"steps_after_Td": n, "funnel_width_after_Td": list(width),
+                         "limited_steps_after_Td": list(lim), "limited_steps": list(lim)}}
+
+
+def test_the_objective_of_a_finished_run():
+    obj = O.objective("funnel")
+    r = obj.run(_summary())
+    # E = mean(1e-4/1e-3, 2e-4/2e-3) = 0.1, V = mean(0, 0.1) = 0.05, S = mean(0.05, 0) = 0.025
+    assert r["status"] == "ok" and r["terms"]["E"] == pytest.approx(0.1)
+    assert r["terms"]["V"] == pytest.approx(0.05) and r["terms"]["S"] == pytest.approx(0.025)
+    assert r["score"] == pytest.approx(0.1 + 10 * 0.05 + 0.025)
+    assert O.objective("error").run(_summary())["score"] == pytest.approx(0.1)
+    # a run far off scores at most the cap, still better than any failure
+    far = obj.run(_summary(e=(1.0, 1.0)))
+    assert far["score"] == O.SCORE_CAP < O.FAILED_SCORE
+    with pytest.raises(ValueError, match="unknown objective"):
+        O.objective("nope")
+
+
+@pytest.mark.parametrize("summary,status", [
+    (_summary(status="diverged", reason="state diverged at t = 0.3 s"), "diverged"),
+    (_summary(status="failed", reason="inner_loop: boom"), "failed"),
+    (_summary(status="timeout"), "timeout"),
+    ({TAG: {"status": "ok"}, "metrics": {}, "analysis_error": "OSError: bad bag"}, "failed"),
+    (_summary(n=0), "failed"),
+    ({"status": "failed: plant: x"}, "failed"),
+])
+def test_a_run_that_did_not_finish_ok_scores_the_worst(summary, status):
+    r = O.objective("funnel").run(summary)
+    assert r["score"] == O.FAILED_SCORE and r["status"] == status and r["terms"] is None
+    if summary.get("analysis_error"):
+        assert "bad bag" in r["reason"]
+
+
+def test_the_trial_score_over_seeds():
+    worst, mean = O.objective("funnel"), O.objective("funnel_mean")
+    assert worst.over([0.1, 0.3]) == 0.3 and mean.over([0.1, 0.3]) == pytest.approx(0.2)
+    assert worst.over([]) == O.FAILED_SCORE
+    rec = tune.trial_record("ipd", 4, {"ipd.kp": 1.0, "ipd.kd": 2.0},
+                            {"ipd.kp": 1.0, "ipd.kd": 2.0}, [0, 1],
+                            [_summary(), _summary(status="diverged", reason="at t = 1 s")],
+                            worst)
+    assert rec["status"] == "diverged" and rec["score"] == O.FAILED_SCORE
+    assert rec["reason"] == "seed 1: at t = 1 s" and rec["seeds"] == [0, 1]
+    assert [p["status"] for p in rec["per_seed"]] == ["ok", "diverged"]
+    ok = tune.trial_record("ipd", 5, {"ipd.kp": 1.0}, {"ipd.kp": 1.0}, [0, 1],
+                           [_summary(), _summary(e=(2e-4, 4e-4))], worst)
+    assert ok["status"] == "ok" and ok["score"] == pytest.approx(0.2 + 0.5 + 0.025)
+    json.dumps(rec)  # JSON-safe
+
+
+# ----- overlay ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("law", LAWS)
+def test_the_overlay_passes_run_sims_check(law, tmp_path, scenarios_dir):
+    from ulpes_bringup.scenario import effective_scenario
+
+    space = tune.search_space(law)
+    paper = effective_scenario("case1", scenarios_dir=scenarios_dir).values["inner_loop"]
+    point = {d.key: math.sqrt(d.low * d.high) for d in space}  # the middle of each log range
+    gains = tune.gains_of(point, space, {d.param: paper[d.param] for d in space})
+    path = tune.write_overlay(tmp_path / f"{law}.yaml", law, gains, ["tuned", "run: ..."])
+    text = path.read_text()
+    assert text.startswith("# tuned\n# run: ...\ninner_loop:\n  ros__parameters:\n")
+    assert f"    law: {law}\n" in text
+    s = effective_scenario("case1", overlays=[path], scenarios_dir=scenarios_dir)
+    inner = s.values["inner_loop"]
+    assert inner["law"] == law
+    for name, value in gains.items():
+        assert inner[name] == pytest.approx(value)
+    # what run_sim --params does: the overlay on another scenario, only these parameters change
+    s3 = effective_scenario("case3", overlays=[path], scenarios_dir=scenarios_dir)
+    assert s3.values["inner_loop"]["funnel.lower_final"] == [0.001, 0.001]
+
+
+# ----- resume bookkeeping -----------------------------------------------------------------------
+def test_batches_best_and_finished_trials():
+    assert tune.batches([1, 2, 3, 4, 5], 2) == [[1, 2], [3, 4], [5]]
+    assert tune.batches([], 3) == []
+    trials = [{"law": "ipd", "number": 1, "status": "ok", "score": 0.2},
+              {"law": "uptac", "number": 0, "status": "ok", "score": 0.01},
+              {"law": "ipd", "number": 0, "status": "ok", "score": 0.2},
+              {"law": "ipd", "number": 2, "status": "failed", "score": O.FAILED_SCORE}]
+    rec = {"trials": trials}
+    assert [t["number"] for t in tune.finished_trials(rec, "ipd")] == [0, 1, 2]
+    assert tune.best_trial(tune.finished_trials(rec, "ipd"))["number"] == 0  # tie: first
+    assert tune.best_trial([trials[3]]) is None
+
+
+def test_resume_refuses_another_study():
+    cfg = {"scenario": "case3", "scenario_sha256": "a", "sets": [], "duration": 40.0,
+           "seeds": [0, 1], "objective": "funnel", "sampler_seed": 0,
+           "composition": "one-process"}
+    space = {"ipd": [{"key": "ipd.kp"}]}
+    assert tune.resume_problems(cfg, dict(cfg), space, space) == []
+    assert tune.resume_problems(cfg, dict(cfg), {}, space) == []  # a new law starts fresh
+    other = dict(cfg, seeds=[0, 1, 2], duration=10.0)
+    problems = tune.resume_problems(cfg, other, space, space)
+    assert len(problems) == 2 and problems[0].startswith("duration")
+    assert "search space of ipd" in tune.resume_problems(cfg, cfg, space,
+                                                         {"ipd": [{"key": "x"}]})[0]
+
+
+def test_save_is_atomic(tmp_path):
+    path = tmp_path / "results.json"
+    tune.save({"a": 1}, path)
+    tune.save({"a": 2}, path)
+    assert json.loads(path.read_text()) == {"a": 2}
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
+
+
+def _toy_study(record, law, trials, batch, space, stop_after=None):
+    """tune_law's loop with a toy function instead of runs: ask a batch, tell in order."""
+    dists = tune.distributions(space)
+    study = tune.make_study(0, trials)
+    study.enqueue_trial({d.key: d.low * 2.0 for d in space})
+    done = tune.finished_trials(record, law)
+    if done:
+        assert tune.replay(study, done, dists, batch)
+    while len(done) < trials:
+        if stop_after is not None and len(done) >= stop_after:
+            return record  # "interrupted" between batches
+        asked = [study.ask(dict(dists)) for _ in range(min(batch, trials - len(done)))]
+        recs = []
+        for t in asked:
+            score = sum((math.log10(v) - 0.5) ** 2 for v in t.params.values())
+            recs.append({"law": law, "number": t.number, "params": dict(t.params),
+                         "score": score, "status": "ok"})
+        for t, r in zip(asked, recs, strict=True):
+            study.tell(t, r["score"])
+        record["trials"].extend(recs)
+        done.extend(recs)
+    return record
+
+
+def test_a_resumed_study_is_the_uninterrupted_one(tmp_path):
+    """Re-telling the finished trials (asked again in their batches) and going on gives the
+    same trials as a study that was never interrupted."""
+    space = tune.search_space("ipd")
+    whole = _toy_study(tune.new_record({}), "ipd", 9, 2, space)
+    part = _toy_study(tune.new_record({}), "ipd", 9, 2, space, stop_after=4)
+    assert len(part["trials"]) == 4
+    path = tmp_path / "results.json"
+    tune.save(part, path)
+    resumed = _toy_study(json.loads(path.read_text()), "ipd", 9, 2, space)
+    assert [t["params"] for t in resumed["trials"]] == [t["params"] for t in whole["trials"]]
+    assert whole["trials"][0]["params"] == {"ipd.kp": 20.0, "ipd.kd": 2.0}  # the enqueued one
+    assert len({json.dumps(t["params"]) for t in whole["trials"]}) == 9
+
+
+def test_a_replay_that_differs_is_detected_and_rebuilt():
+    space = tune.search_space("ipd")
+    dists = tune.distributions(space)
+    done = [{"law": "ipd", "number": 0, "params": {"ipd.kp": 11.0, "ipd.kd": 2.0},
+             "score": 0.3, "status": "ok"}]
+    assert not tune.replay(tune.make_study(0, 5), done, dists, 1)
+    study = tune.rebuild(0, 5, done, dists)
+    assert len(study.trials) == 1 and study.best_value == 0.3
+    assert study.ask(dict(dists)).number == 1
+
+
+def test_the_progress_line():
+    stream = io.StringIO()
+    p = tune.TrialProgress("uptac", 4, stream, now=lambda: 10.0)
+    p.t0 = 0.0
+    p.trial({"number": 0, "status": "ok", "score": 0.5, "reason": ""}, resumed=True, show=False)
+    p.trial({"number": 1, "status": "diverged", "score": O.FAILED_SCORE, "reason": "x"})
+    p.trial({"number": 2, "status": "ok", "score": 0.25, "reason": ""})
+    line = stream.getvalue().strip().splitlines()[-1]
+    assert line.startswith("tune uptac: 3/4 trials (1 resumed), 1 failed, best 0.25 (trial 2), "
+                           "10 s, ETA 5 s")
+
+
+# ----- set-up -----------------------------------------------------------------------------------
+def _ctx(scenarios_dir, *argv):
+    repo = scenarios_dir.parent
+    return tune.setup(tune.parser(repo).parse_args(list(argv)), repo)
+
+
+def test_the_seeds_follow_the_scenarios_random_draws(scenarios_dir):
+    c3 = _ctx(scenarios_dir, "--scenario", "case3", "--seeds", "3", "--duration", "2")
+    assert c3.random_draws and c3.seeds == [0, 1, 2] and c3.duration == 2.0
+    assert c3.holdout_seeds == list(range(1000, 1008)) and c3.holdout_duration == 40.0
+    c1 = _ctx(scenarios_dir, "--scenario", "case1", "--seeds", "3", "--holdout-seeds", "4")
+    assert not c1.random_draws and c1.seeds == [0] and c1.holdout_seeds == [1000]
+    assert c1.composition == "one-process"
+    none = _ctx(scenarios_dir, "--holdout-seeds", "0")
+    assert none.holdout_seeds == []
+    spec = c3.spec("ipd", {"ipd.kp": 7.0, "ipd.kd": 8.0}, 1001, 40.0)
+    assert spec.overrides == {"inner_loop": {"ipd.kp": 7.0, "ipd.kd": 8.0}}
+    assert spec.seed == 1001 and spec.law == "ipd" and spec.composition == "one-process"
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--set", "inner_loop.ipd.kp=5"], "a gain the study tunes"),
+    (["--set", "inner_loop.law=ipd"], "the study sets inner_loop.law"),
+    (["--set", "plant.seed=3"], "the study sets plant.seed"),
+    (["--set", "plant.exo.armature=[-1,1]"], "the parameters are refused"),
+    (["--duration", "0.5"], "must exceed the funnel's T_d"),
+    (["--holdout-duration", "0.2"], "must exceed the funnel's T_d"),
+    (["--scenario", "case3", "--holdout-first-seed", "1"], "overlap the tuning seeds"),
+    (["--laws", "uptac,nolaw"], "'nolaw' is invalid"),
+    (["--trials", "0"], "at least 1"),
+])
+def test_a_command_that_cannot_make_a_study_is_refused(argv, message, scenarios_dir):
+    with pytest.raises(ValueError, match=message):
+        _ctx(scenarios_dir, *argv)
+
+
+def test_a_set_reaches_every_run(scenarios_dir):
+    c = _ctx(scenarios_dir, "--set", "plant.physics.max_joint_speed=0.001")
+    spec = c.spec("uptac", c.paper["uptac"], 0, 1.0)
+    assert spec.overrides["plant"] == {"physics.max_joint_speed": 0.001}
+    assert spec.overrides["inner_loop"] == {"uptac.lambda0": [10.0, 10.0], "uptac.eta": 1.0}
+
+
+def test_an_existing_study_needs_resume(tmp_path, scenarios_dir):
+    out = tmp_path / "t"
+    c = _ctx(scenarios_dir, "--out", str(out))
+    args = tune.parser(scenarios_dir.parent).parse_args(["--out", str(out)])
+    out.mkdir()
+    rec = tune.open_record(c, args, out / tune.RESULTS)
+    assert rec["trials"] == [] and set(rec["spaces"]) == set(LAWS)
+    tune.save(rec, out / tune.RESULTS)
+    with pytest.raises(ValueError, match="--resume continues it"):
+        tune.open_record(c, args, out / tune.RESULTS)
+    resumed = tune.parser(scenarios_dir.parent).parse_args(["--out", str(out), "--resume"])
+    assert tune.open_record(c, resumed, out / tune.RESULTS)["config"] == rec["config"]
+    c2 = _ctx(scenarios_dir, "--out", str(out), "--duration", "5")
+    with pytest.raises(ValueError, match="cannot resume.*duration"):
+        tune.open_record(c2, resumed, out / tune.RESULTS)
+    assert Path(out / tune.RESULTS).is_file()

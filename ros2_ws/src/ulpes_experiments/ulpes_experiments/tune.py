@@ -1,0 +1,652 @@
+"""Every law tuned fairly: the same engine, budget, seeds and objective (issue 19).
+
+    python3 scripts/tune.py --scenario case1|case3|FILE --laws uptac,tde_smc,blf_smc,ipd
+                            --trials N [--seeds K] [--duration S] [--objective NAME] [--out DIR]
+                            [--holdout-seeds M] [--holdout-first-seed F] [--holdout-duration S]
+                            [--sampler-seed N] [--set NODE.PARAM=VALUE] [--resume]
+                            [--ray-address ADDR] [--serial] [--slots N] [--reuse]
+
+For each law in turn, N trials of Optuna's TPE sampler through the ask-and-tell API: each batch
+of trials is asked, every trial is K real runs of the graph (seeds 0…K−1, run_sim's default
+one-process composition, recorded: the objective reads the bag's analysis) submitted to the
+studies' Ray engine (:mod:`ulpes_experiments.engine`: graph slots, host-wide ROS domains, run
+folders, ``--reuse``), and the trials' scores are told back in trial order. The search space is
+what each law declares in its ``TUNABLE`` table (``ulpes_control.laws.Tunable``: parameter,
+range, log or linear scale; one dimension per joint of a per-joint gain); the funnels, the plant
+and the scenario are never tuned. Trial 0 of every law is the scenario's (the paper's) gains.
+The objective (:mod:`ulpes_experiments.objective`) is the same function for every law; a run
+that diverged or failed scores the worst score and the study goes on.
+
+Batch size = the graph slots free when the study starts, divided by K (rounded up; 1 with
+``--serial``): it is recorded, and the sampler is seeded (``--sampler-seed``, the same for every
+law), so the same command gives the same trials. ``results.json`` is rewritten after every batch;
+``--resume`` re-creates each law's study from it — the finished trials asked again in their
+batches (the seeded sampler proposes them again; checked) and told their recorded scores — and
+goes on; the runs of an interrupted batch that had finished are reused by their key. Ctrl-C
+cancels the runs in flight (the engine stops their graphs) and leaves no process behind.
+
+Then the held-out check: each law's best gains and its paper gains, each on M seeds the tuner
+never saw (``--holdout-first-seed`` 1000 on) when the scenario draws at random (Case 3: masses,
+noise), else on one; over the scenario's full duration (40 s) unless ``--holdout-duration``.
+
+Writes into ``--out``: ``results.md``, ``results.json`` (every trial: law, gains, seeds, score,
+status; the held-out runs), ``<law>.yaml`` per law (a partial ROS 2 parameter file that
+``run_sim.py --params`` takes as is), ``convergence.png`` (best score against trials) and
+``heldout.png`` (held-out metrics, paper against tuned gains); run folders in
+``runs/<law>/trial<n>/seed<k>/`` and ``heldout/<law>/<paper|tuned>/seed<k>/``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ulpes_experiments import engine, grid, names
+from ulpes_experiments import objective as O
+from ulpes_experiments import tables as T
+from ulpes_experiments.montecarlo import seeds_of
+from ulpes_experiments.runner import TAG, RunSpec
+from ulpes_experiments.variants import content_hash, load_scenario, plain
+
+DEFAULT_LAWS = "uptac,tde_smc,blf_smc,ipd"
+HOLDOUT_FIRST_SEED = 1000
+RESULTS = "results.json"
+VARIANTS = ("paper", "tuned")
+#: plant parameters (names.py roles) that make the seed draw something when above 0
+RANDOM_AMOUNTS = ("mass_spread", "angle_noise", "velocity_noise")
+
+
+# ----- the search space (pure) ----------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Dimension:
+    """One search dimension: ``key`` (``uptac.lambda0[1]``, ``ipd.kp``) of law parameter
+    ``param`` (element ``index`` of a per-joint one), over [low, high], log or linear."""
+
+    key: str
+    param: str
+    index: int | None
+    low: float
+    high: float
+    log: bool
+
+
+def search_space(law: str) -> list[Dimension]:
+    """The dimensions of ``law``'s ``TUNABLE`` declaration, in its order (a per-joint gain: one
+    per element). ParameterError (``law``) for an unknown law."""
+    from ulpes_control.laws import law_class
+
+    cls = law_class(law)
+    specs = {s.name: s for s in cls.PARAMS}
+    out = []
+    for t in cls.TUNABLE:
+        spec = specs[t.name]
+        n = (spec.length or len(spec.default)) if spec.is_array else None
+        for i in (range(n) if n else (None,)):
+            out.append(Dimension(t.name if i is None else f"{t.name}[{i}]", t.name, i,
+                                 float(t.low), float(t.high), t.scale == "log"))
+    return out
+
+
+def distributions(space: Sequence[Dimension]) -> dict:
+    """{key: optuna FloatDistribution} of the space."""
+    from optuna.distributions import FloatDistribution
+
+    return {d.key: FloatDistribution(d.low, d.high, log=d.log) for d in space}
+
+
+def gains_of(point: Mapping[str, float], space: Sequence[Dimension],
+             base: Mapping[str, Any]) -> dict[str, Any]:
+    """The law parameters {param: value} of a point of the space; a per-joint parameter starts
+    from its ``base`` value (the scenario's) and gets the point's elements."""
+    out: dict[str, Any] = {}
+    for d in space:
+        v = float(point[d.key])
+        if d.index is None:
+            out[d.param] = v
+        else:
+            arr = out.setdefault(d.param, [float(x) for x in base[d.param]])
+            arr[d.index] = v
+    return out
+
+
+def point_of(gains: Mapping[str, Any], space: Sequence[Dimension]) -> dict[str, float]:
+    """The point {key: value} of law parameters (the inverse of :func:`gains_of`)."""
+    return {d.key: float(gains[d.param] if d.index is None else gains[d.param][d.index])
+            for d in space}
+
+
+def inside(point: Mapping[str, float], space: Sequence[Dimension]) -> bool:
+    return all(d.low <= point[d.key] <= d.high for d in space)
+
+
+def space_record(space: Sequence[Dimension]) -> list[dict]:
+    return [dataclasses.asdict(d) for d in space]
+
+
+# ----- the overlay file (pure) ----------------------------------------------------------------
+def overlay(law: str, gains: Mapping[str, Any]) -> dict:
+    """A partial ROS 2 parameter file: the inner loop's ``law`` and its gains."""
+    return {"inner_loop": {"ros__parameters": {"law": law, **plain(dict(gains))}}}
+
+
+def write_overlay(path: Path, law: str, gains: Mapping[str, Any],
+                  comment: Sequence[str] = ()) -> Path:
+    import yaml
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    head = "".join(f"# {line}\n" for line in comment)
+    class Dumper(yaml.SafeDumper):  # per-joint values on one line: [10.0, 10.0]
+        pass
+
+    Dumper.add_representer(list, lambda d, v: d.represent_sequence(
+        "tag:yaml.org,2002:seq", v, flow_style=True))
+    path.write_text(head + yaml.dump(overlay(law, gains), Dumper=Dumper, sort_keys=False))
+    return path
+
+
+# ----- the record and resuming (pure) ---------------------------------------------------------
+#: config fields that must be equal for --resume (laws, --trials and the held-out may change)
+RESUME_KEYS = ("scenario", "scenario_sha256", "sets", "duration", "seeds", "objective",
+               "sampler_seed", "composition")
+
+
+def new_record(config: Mapping) -> dict:
+    return {"version": 1, "config": dict(config), "batch_size": None, "spaces": {},
+            "paper_gains": {}, "trials": [], "heldout": None, "status": "tuning"}
+
+
+def resume_problems(old: Mapping, new: Mapping, spaces_old: Mapping,
+                    spaces_new: Mapping) -> list[str]:
+    """Why a recorded study cannot be continued with this command (empty: it can)."""
+    out = [f"{k}: recorded {old.get(k)!r}, now {new.get(k)!r}" for k in RESUME_KEYS
+           if plain(old.get(k)) != plain(new.get(k))]
+    for law, space in spaces_new.items():
+        if law in spaces_old and plain(spaces_old[law]) != plain(space):
+            out.append(f"the search space of {law} changed (its TUNABLE declaration)")
+    return out
+
+
+def finished_trials(record: Mapping, law: str) -> list[dict]:
+    """The recorded trials of ``law`` in trial order."""
+    return sorted((t for t in record.get("trials", []) if t["law"] == law),
+                  key=lambda t: t["number"])
+
+
+def batches(items: Sequence, size: int) -> list[list]:
+    """``items`` in consecutive chunks of ``size`` (the last may be shorter)."""
+    size = max(1, int(size))
+    return [list(items[i:i + size]) for i in range(0, len(items), size)]
+
+
+def best_trial(trials: Sequence[Mapping]) -> dict | None:
+    """The trial with the lowest score among those that finished ok (first on a tie)."""
+    ok = [t for t in trials if t["status"] == "ok"]
+    return dict(min(ok, key=lambda t: (t["score"], t["number"]))) if ok else None
+
+
+def save(record: Mapping, path: Path) -> None:
+    """Write ``results.json`` atomically (an interrupt never leaves half a file)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def trial_record(law: str, number: int, point: Mapping[str, float], gains: Mapping[str, Any],
+                 seeds: Sequence[int], summaries: Sequence[dict], obj: O.Objective,
+                 paper: bool = False) -> dict:
+    """One trial's entry: its point and gains, per seed the run's score, status, reason and run
+    folder; the trial's score over the seeds and its status (ok only if every seed was)."""
+    per_seed = []
+    for k, s in zip(seeds, summaries, strict=True):
+        r = obj.run(s)
+        exp = s.get(TAG) or {}
+        per_seed.append({"seed": int(k), "score": r["score"], "status": r["status"],
+                         "reason": r["reason"], "terms": r["terms"],
+                         "run_folder": s.get("run_folder"),
+                         "wall_time": exp.get("wall_time_total", exp.get("wall_time")),
+                         "reused": bool(exp.get("reused"))})
+    bad = [p for p in per_seed if p["status"] != "ok"]
+    return {"law": law, "number": int(number), "paper": bool(paper),
+            "params": {k: float(v) for k, v in point.items()}, "gains": plain(dict(gains)),
+            "seeds": [int(k) for k in seeds], "score": obj.over([p["score"] for p in per_seed]),
+            "status": bad[0]["status"] if bad else "ok",
+            "reason": "; ".join(f"seed {p['seed']}: {p['reason'] or p['status']}" for p in bad),
+            "per_seed": per_seed}
+
+
+# ----- progress -------------------------------------------------------------------------------
+class TrialProgress(engine.Progress):
+    """One line per law's study: ``tune uptac: 12/40 trials (10 resumed), 1 failed, best 0.0123
+    (trial 7), 5m10s, ETA 15m`` (ETA from the trials run in this session)."""
+
+    def __init__(self, law: str, total: int, stream=None, now=time.monotonic):
+        super().__init__(f"tune {law}", total, stream, now)
+        self.best: tuple[float, int] | None = None
+
+    def trial(self, rec: Mapping, resumed: bool = False, show: bool = True) -> None:
+        if rec["status"] == "ok" and (self.best is None or rec["score"] < self.best[0]):
+            self.best = (rec["score"], rec["number"])
+        if show:
+            self.finished({TAG: {"status": rec["status"], "reason": rec["reason"],
+                                 "reused": resumed}}, f"trial {rec['number']}")
+        else:
+            self.done += 1
+            self.reused += resumed
+            self.failed += rec["status"] != "ok"
+
+    def line(self) -> str:
+        parts = [f"{self.study}: {self.done}/{self.total} trials"
+                 + (f" ({self.reused} resumed)" if self.reused else ""),
+                 f"{self.failed} failed",
+                 "best —" if self.best is None else
+                 f"best {T.fmt(self.best[0])} (trial {self.best[1]})",
+                 T.duration_text(self.now() - self.t0)]
+        if self.done < self.total:
+            parts.append(f"ETA {T.duration_text(self.eta())}")
+        return ", ".join(parts)
+
+
+# ----- the study ------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Context:
+    """What every law's study shares."""
+
+    repo: Path
+    out: Path
+    base: dict
+    scenario_name: str
+    scenario_arg: str                 # as the command line gave it (case3, or a file)
+    laws: list[str]
+    trials: int
+    seeds: list[int]
+    duration: float
+    objective: O.Objective
+    sampler_seed: int
+    set_overrides: dict
+    composition: str | None
+    serial: bool
+    reuse: bool
+    paper: dict[str, dict]            # law -> {param: the scenario's value}
+    spaces: dict[str, list[Dimension]]
+    holdout_seeds: list[int]
+    holdout_duration: float
+    random_draws: bool
+    batch: int = 1
+    stream: Any = None
+
+    def spec(self, law: str, gains: Mapping, seed: int, duration: float) -> RunSpec:
+        over = names.merge(self.set_overrides, {"inner_loop": dict(gains)})
+        return RunSpec(self.base, law, duration, seed, over, self.composition,
+                       self.scenario_name)
+
+
+def startup_trials(trials: int) -> int:
+    """TPE's random start-up trials: a quarter of the budget, 2 to 10 (trial 0, the paper's
+    gains, is one of them)."""
+    return max(2, min(10, trials // 4))
+
+
+def make_study(seed: int, trials: int):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup_trials(trials),
+                                         multivariate=True, constant_liar=True)
+    return optuna.create_study(direction="minimize", sampler=sampler)
+
+
+def sampler_text(seed: int, trials: int) -> str:
+    return (f"Optuna TPESampler(seed={seed}, n_startup_trials={startup_trials(trials)}, "
+            "multivariate=True, constant_liar=True), ask-and-tell, minimise")
+
+
+def replay(study, done: Sequence[Mapping], dists: Mapping, batch: int) -> bool:
+    """Ask the recorded trials again in their batches and tell their recorded scores. True if
+    the sampler proposed exactly the recorded points (the study is then the one that was
+    interrupted); False at the first difference (the study is then unusable)."""
+    for chunk in batches(done, batch):
+        asked = [study.ask(dict(dists)) for _ in chunk]
+        if any(t.params != rec["params"] for t, rec in zip(asked, chunk, strict=True)):
+            return False
+        for t, rec in zip(asked, chunk, strict=True):
+            study.tell(t, rec["score"])
+    return True
+
+
+def rebuild(seed: int, trials: int, done: Sequence[Mapping], dists: Mapping):
+    """A new study holding the recorded trials (another Optuna version proposes other points:
+    the history is kept, the sampler's random state is new)."""
+    import optuna
+
+    study = make_study(seed, trials)
+    for rec in done:
+        study.add_trial(optuna.trial.create_trial(params=rec["params"],
+                                                  distributions=dict(dists),
+                                                  value=rec["score"]))
+    return study
+
+
+def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
+    """Run ``law``'s study to ctx.trials trials (continuing the recorded ones)."""
+    space = ctx.spaces[law]
+    dists = distributions(space)
+    paper_point = point_of(ctx.paper[law], space)
+    study = make_study(ctx.sampler_seed, ctx.trials)
+    enqueued = inside(paper_point, space)
+    if enqueued:
+        study.enqueue_trial(paper_point)
+    done = finished_trials(record, law)
+    progress = TrialProgress(law, max(ctx.trials, len(done)), ctx.stream)
+    if done:
+        if not replay(study, done, dists, ctx.batch):
+            study = rebuild(ctx.sampler_seed, ctx.trials, done, dists)
+            progress.stream.write(f"tune {law}: the sampler proposed other points than the "
+                                  "recorded ones (another Optuna?): the study is re-created "
+                                  "from the recorded trials\n")
+        for rec in done:
+            progress.trial(rec, resumed=True, show=False)
+        progress.show("   resumed from " + RESULTS)
+    while len(done) < ctx.trials:
+        asked = [study.ask(dict(dists)) for _ in range(min(ctx.batch, ctx.trials - len(done)))]
+        gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
+        jobs = [engine.Job(f"{law}/trial{t.number}/seed{k}",
+                           ctx.spec(law, g, k, ctx.duration),
+                           ctx.out / "runs" / law / f"trial{t.number:03d}" / f"seed{k}",
+                           analyse=grid.run_analysis)
+                for t, g in zip(asked, gains, strict=True) for k in ctx.seeds]
+        summaries = engine.run_jobs(f"tune {law}", jobs, ctx.repo, reuse=ctx.reuse,
+                                    serial=ctx.serial, stream=ctx.stream, quiet=True)
+        n = len(ctx.seeds)
+        recs = [trial_record(law, t.number, t.params, g, ctx.seeds,
+                             summaries[i * n:(i + 1) * n], ctx.objective,
+                             paper=enqueued and t.number == 0)
+                for i, (t, g) in enumerate(zip(asked, gains, strict=True))]
+        for t, rec in zip(asked, recs, strict=True):
+            study.tell(t, rec["score"])
+        record["trials"].extend(recs)
+        save(record, path)
+        done.extend(recs)
+        for rec in recs:
+            progress.trial(rec)
+    progress.close()
+
+
+def heldout(ctx: Context, record: dict) -> dict:
+    """Each law's paper and best gains on the held-out seeds, over the held-out duration: one
+    run_jobs call for all laws (a run whose parameters equal another's runs once)."""
+    plan = []   # (law, variant, gains)
+    for law in ctx.laws:
+        best = best_trial(finished_trials(record, law))
+        if best is None:
+            continue
+        plan += [(law, "paper", ctx.paper[law]), (law, "tuned", best["gains"])]
+    jobs, where = [], {}
+    for law, variant, gains in plan:
+        for k in ctx.holdout_seeds:
+            spec = ctx.spec(law, gains, k, ctx.holdout_duration)
+            if spec.key() not in where:
+                where[spec.key()] = len(jobs)
+                jobs.append(engine.Job(f"{law}/{variant}/seed{k}", spec,
+                                       ctx.out / "heldout" / law / variant / f"seed{k}",
+                                       analyse=grid.run_analysis))
+    if not jobs:
+        return {"seeds": ctx.holdout_seeds, "duration": ctx.holdout_duration, "runs": [],
+                "laws": {}}
+    summaries = engine.run_jobs("tune held-out", jobs, ctx.repo, reuse=ctx.reuse,
+                                serial=ctx.serial, stream=ctx.stream)
+    rows = []
+    for law, variant, gains in plan:
+        for k in ctx.holdout_seeds:
+            s = summaries[where[ctx.spec(law, gains, k, ctx.holdout_duration).key()]]
+            rows.append(heldout_row(s, ctx.objective, law=law, variant=variant, seed=k))
+    return heldout_summary(rows, ctx.objective, ctx.holdout_seeds, ctx.holdout_duration,
+                           {law: {"paper": ctx.paper[law],
+                                  "tuned": best_trial(finished_trials(record, law))["gains"]}
+                            for law, _, _ in plan})
+
+
+def heldout_row(summary: dict, obj: O.Objective, **coords) -> dict:
+    """A held-out run's row: :func:`grid.run_row` plus its score and the objective's terms."""
+    row = grid.run_row(summary, **coords)
+    r = obj.run(summary)
+    t = r["terms"] or {}
+    a = summary.get("analysis") or {}
+    lim = a.get("limited_steps_after_Td")
+    row.update(score=r["score"], score_status=r["status"], E=t.get("E"), V=t.get("V"),
+               S=t.get("S"), limited_after_Td_total=None if not lim else int(sum(lim)))
+    return row
+
+
+#: held-out metrics per (law, variant): key, label
+HELDOUT_METRICS = (
+    ("score", "score"),
+    ("E", "E: mean |e| after T_d / funnel width"),
+    ("violations_total", "funnel violations after T_d (both joints)"),
+    ("limited_after_Td_total", "steps at the torque limit after T_d (both joints)"),
+)
+
+
+def heldout_summary(rows: list[dict], obj: O.Objective, seeds, duration, gains) -> dict:
+    """Per law and variant: the objective over the seeds, status counts, median [min, max] of
+    the metrics over the runs that finished ok, and the gains."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(r["law"], {}).setdefault(r["variant"], []).append(r)
+    laws: dict = {}
+    for law, variants in groups.items():
+        for variant, rs in variants.items():
+            ok = [r for r in rs if r["status"] == "ok"]
+            metrics = {k: grid.median_range([r.get(k) for r in ok]) for k, _ in HELDOUT_METRICS}
+            for j in (0, 1):
+                metrics[f"mean_abs_e_after_Td[{j}]"] = grid.median_range(
+                    [grid.value_of(r, "mean_abs_e_after_Td", j) for r in ok])
+            laws.setdefault(law, {})[variant] = {
+                "gains": plain(gains[law][variant]), "runs": len(rs),
+                "status_counts": {s: sum(r["status"] == s for r in rs)
+                                  for s in dict.fromkeys(r["status"] for r in rs)},
+                "score": obj.over([r["score"] for r in rs]), "metrics": metrics}
+    return {"seeds": list(seeds), "duration": duration, "laws": laws, "runs": rows}
+
+
+# ----- set-up from the command line -----------------------------------------------------------
+def _plant_draws(plant: Mapping) -> bool:
+    """Whether the plant's seed draws anything (Table-4 masses, noise, a random start pose)."""
+    def value(role):
+        return plant.get(names.PARAMETERS[role][1])
+
+    return (any(float(value(r) or 0.0) > 0.0 for r in RANDOM_AMOUNTS)
+            or value("initial_mode") == "random")
+
+
+def parse_sets(texts: Sequence[str]) -> dict:
+    """--set NODE.PARAM=VALUE as {node: {param: value}}; the law, seed and duration are refused
+    (the study sets them)."""
+    from ulpes_bringup.scenario import ScenarioError, parse_set
+
+    own = {names.PARAMETERS[r] for r in ("law", "seed", "duration")}
+    out: dict = {}
+    for text in texts:
+        try:
+            node, name, value = parse_set(text)
+        except ScenarioError as exc:
+            raise ValueError("; ".join(exc.errors)) from None
+        if (node, name) in own:
+            raise ValueError(f"--set {text}: the study sets {node}.{name} (use --laws, --seeds, "
+                             "--duration)")
+        out.setdefault(node, {})[name] = value
+    return out
+
+
+def setup(args, repo: Path) -> Context:
+    """The study's context from the command line: the scenario's effective parameters (checked
+    as run_sim checks them), the laws' search spaces and paper gains, the seeds. ValueError
+    (with the message for the user) when the command cannot make a study."""
+    from ulpes_bringup.scenario import ScenarioError, effective_scenario
+    from ulpes_common.paramspec import ParameterError
+
+    laws = T.split_names(args.laws)
+    if not laws:
+        raise ValueError("--laws names no law")
+    if args.trials < 1:
+        raise ValueError("--trials must be at least 1")
+    obj = O.objective(args.objective)
+    base = load_scenario(args.scenario, repo / "scenarios")
+    name = Path(args.scenario).stem
+    overrides = parse_sets(args.set)
+    try:  # checked as run_sim checks them; imports the laws of laws.modules
+        eff = effective_scenario(base, overlays=[overrides], scenarios_dir=repo / "scenarios")
+        spaces = {law: search_space(law) for law in laws}
+    except ScenarioError as exc:
+        raise ValueError("the parameters are refused:\n  " + "\n  ".join(exc.errors)) from None
+    except ParameterError as exc:
+        raise ValueError(str(exc)) from None
+    for law, sp in spaces.items():
+        if not sp:
+            raise ValueError(f"law {law!r} declares no tunable gains (TUNABLE)")
+        for d in sp:
+            if d.param in overrides.get("inner_loop", {}):
+                raise ValueError(f"--set inner_loop.{d.param}: a gain the study tunes")
+    inner, plant = eff.values["inner_loop"], eff.values["plant"]
+    t_d = float(inner["funnel.predefined_time"])
+    duration = float(args.duration if args.duration is not None else plant["duration"])
+    hold_duration = float(args.holdout_duration if args.holdout_duration is not None
+                          else plant["duration"])
+    for what, d in (("--duration", duration), ("--holdout-duration", hold_duration)):
+        if not d > t_d:
+            raise ValueError(f"{what} {d:g} s must exceed the funnel's T_d = {t_d:g} s (the "
+                             "objective scores the steps after T_d)")
+    draws = _plant_draws(plant)
+    seeds = seeds_of(args.seeds if draws else 1, 0)
+    if args.holdout_seeds < 0:
+        raise ValueError("--holdout-seeds must be 0 or more")
+    hold = (seeds_of(args.holdout_seeds if draws else 1, args.holdout_first_seed)
+            if args.holdout_seeds else [])
+    if set(hold) & set(seeds):
+        raise ValueError(f"the held-out seeds {hold[0]}…{hold[-1]} overlap the tuning seeds "
+                         f"{seeds[0]}…{seeds[-1]}")
+    paper = {law: {d.param: plain(inner[d.param]) for d in sp} for law, sp in spaces.items()}
+    out = Path(args.out) if args.out is not None else repo / "results" / f"tune_{name}"
+    return Context(repo=repo, out=out.resolve(), base=base, scenario_name=name,
+                   scenario_arg=str(args.scenario), laws=laws,
+                   trials=args.trials, seeds=seeds, duration=duration, objective=obj,
+                   sampler_seed=args.sampler_seed, set_overrides=overrides,
+                   composition=args.composition, serial=args.serial,
+                   reuse=bool(args.reuse or args.resume), paper=paper, spaces=spaces,
+                   holdout_seeds=hold, holdout_duration=hold_duration, random_draws=draws)
+
+
+def config_of(ctx: Context, args) -> dict:
+    return {"scenario": ctx.scenario_name, "scenario_sha256": content_hash(ctx.base),
+            "sets": list(args.set), "duration": ctx.duration, "seeds": ctx.seeds,
+            "objective": ctx.objective.name, "sampler_seed": ctx.sampler_seed,
+            "composition": ctx.composition}
+
+
+def open_record(ctx: Context, args, path: Path) -> dict:
+    """The study's record: a new one, or with --resume the one in ``--out`` (checked)."""
+    config = config_of(ctx, args)
+    spaces = {law: space_record(ctx.spaces[law]) for law in ctx.laws}
+    if path.is_file():
+        if not args.resume:
+            raise ValueError(f"{path.parent} already holds a tuning study ({RESULTS}): --resume "
+                             "continues it; or choose another --out")
+        record = json.loads(path.read_text())
+        problems = resume_problems(record.get("config", {}), config,
+                                   record.get("spaces", {}), spaces)
+        if problems:
+            raise ValueError(f"cannot resume the study in {path.parent}: "
+                             + "; ".join(problems))
+    else:
+        record = new_record(config)
+    record["spaces"].update(spaces)
+    record["paper_gains"].update(ctx.paper)
+    return record
+
+
+def parser(repo: Path) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--scenario", default="case1", help="case1, case3, … or a .yaml file")
+    ap.add_argument("--laws", default=DEFAULT_LAWS)
+    ap.add_argument("--trials", type=int, default=40, help="trials per law (the same for all)")
+    ap.add_argument("--seeds", type=int, default=2,
+                    help="seeds 0…K−1 per trial where the scenario draws at random (else 1)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="sim seconds of a tuning run (default: the scenario's)")
+    ap.add_argument("--objective", default="funnel", choices=sorted(O.OBJECTIVES))
+    ap.add_argument("--out", type=Path, default=None,
+                    help="results folder (default: results/tune_<scenario>)")
+    ap.add_argument("--holdout-seeds", type=int, default=8,
+                    help="held-out seeds per law and gains (1 where nothing is random; 0: none)")
+    ap.add_argument("--holdout-first-seed", type=int, default=HOLDOUT_FIRST_SEED)
+    ap.add_argument("--holdout-duration", type=float, default=None,
+                    help="sim seconds of a held-out run (default: the scenario's, 40 s)")
+    ap.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="a parameter of every run (repeatable; not a tuned gain)")
+    ap.add_argument("--resume", action="store_true",
+                    help=f"continue the study in --out from its {RESULTS}")
+    engine.add_arguments(ap)
+    ap.set_defaults(composition="one-process")
+    return ap
+
+
+def main(argv=None, repo: Path | None = None) -> int:
+    from ulpes_experiments import tune_report as R
+
+    repo = Path(repo or Path.cwd())
+    args = parser(repo).parse_args(argv)
+    try:
+        ctx = setup(args, repo)
+        ctx.out.mkdir(parents=True, exist_ok=True)
+        path = ctx.out / RESULTS
+        record = open_record(ctx, args, path)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"tune: {exc}", file=sys.stderr)
+        return 2
+    ctx.stream = sys.stderr
+    cmd = ("python3 scripts/tune.py " + " ".join(argv if argv is not None else sys.argv[1:]))
+    record["command"] = cmd.strip()
+    print(f"tune: {ctx.scenario_name}, {len(ctx.laws)} laws × {ctx.trials} trials × "
+          f"{len(ctx.seeds)} seed{'s' * (len(ctx.seeds) != 1)} of {ctx.duration:g} s, objective "
+          f"{ctx.objective.name}; held out: {len(ctx.holdout_seeds)} seed"
+          f"{'s' * (len(ctx.holdout_seeds) != 1)} × "
+          f"{ctx.holdout_duration:g} s; into {ctx.out}", flush=True)
+    if not ctx.random_draws and args.seeds != 1:
+        print(f"tune: {ctx.scenario_name} draws nothing at random: one seed per trial",
+              flush=True)
+    t0 = time.monotonic()
+    with engine.session("tune", args, interrupted=f"every finished batch is in {path}; "
+                        "continue with --resume"):
+        if not record.get("batch_size"):
+            record["batch_size"] = 1 if args.serial else math.ceil(engine.free_slots()
+                                                                   / len(ctx.seeds))
+        ctx.batch = int(record["batch_size"])
+        record["sampler"] = sampler_text(ctx.sampler_seed, ctx.trials)
+        save(record, path)
+        for law in ctx.laws:
+            tune_law(ctx, law, record, path)
+        record["status"] = "held-out"
+        save(record, path)
+        record["heldout"] = (heldout(ctx, record) if ctx.holdout_seeds else None)
+    wall = time.monotonic() - t0
+    record["status"] = "finished"
+    record["wall_time"] = round(wall, 1)
+    overlays = R.write_overlays(ctx, record)
+    figures = R.figures(ctx, record)
+    (ctx.out / "results.md").write_text(R.report(ctx, record, overlays, figures, wall))
+    save(record, path)
+    untuned = [law for law in ctx.laws if best_trial(finished_trials(record, law)) is None]
+    print(R.summary_text(ctx, record))
+    print(f"tune: wrote {ctx.out / 'results.md'}, {RESULTS}, {len(overlays)} overlays and "
+          f"{len(figures)} figures in {T.duration_text(wall)}"
+          + (f"; no trial finished ok for {', '.join(untuned)}" if untuned else ""))
+    return 1 if untuned else 0
