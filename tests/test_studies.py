@@ -94,6 +94,22 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def ctrl_c(study, min_processes: int = 1) -> str:
+    """Ctrl-C to a running study (its process group, as a terminal does): it exits with 130 and
+    every process it had started is gone within 20 s. Returns its output."""
+    seen = _descendants(study.pid)
+    assert len(seen) > min_processes
+    os.killpg(study.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    log, _ = study.communicate(timeout=120)
+    assert study.returncode == 130, log
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(_alive(p) for p in seen):
+        time.sleep(0.5)
+    left = [p for p in seen if _alive(p)]
+    assert not left, [Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in left]
+    return log
+
+
 def test_ctrl_c_cancels_the_runs_and_leaves_no_process(tmp_path, processes):
     out = tmp_path / "mc"
     env = dict(os.environ)
@@ -108,17 +124,8 @@ def test_ctrl_c_cancels_the_runs_and_leaves_no_process(tmp_path, processes):
                       if p.stem in ("plant", "graph") and "step 0" in p.read_text(errors="replace")]
         time.sleep(0.5)
     assert len(plant_logs) == 2
-    seen = _descendants(study.pid)
-    assert len(seen) > 10  # Ray's processes, its workers, run_sim and the graph nodes
-    os.killpg(study.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-    log, _ = study.communicate(timeout=120)
-    assert study.returncode == 130, log
+    log = ctrl_c(study, min_processes=10)  # Ray's processes, its workers, run_sim, the nodes
     assert "cancelling" in log and "interrupted" in log
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and any(_alive(p) for p in seen):
-        time.sleep(0.5)
-    left = [p for p in seen if _alive(p)]
-    assert not left, [Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in left]
     for p in plant_logs:  # the graphs were stopped, not killed: run_sim wrote its summary
         summary = json.loads((p.parent.parent / "summary.json").read_text())
         assert summary["status"] == "interrupted"

@@ -54,6 +54,8 @@ def test_argv_passes_composition_only_when_given(spec, tmp_path):
     (1, {"status": "failed"}, "[ERROR] [1.0] [plant]: plant diverged at step 840 (|θ| > 100)",
      "", ("diverged", "plant diverged at step 840 (|θ| > 100)")),
     (1, {"status": "diverged"}, "", "", ("diverged", "plant diverged")),  # the newer status
+    (3, {"status": "diverged", "diverged": "plant diverged at t = 0.2 s sim: ..."}, "", "",
+     ("diverged", "plant diverged at t = 0.2 s sim: ...")),  # one-process: no plant.log
     (1, {"status": "failed: inner_loop: exited with status 1 during the run"}, "", "",
      ("failed", "inner_loop: exited with status 1 during the run")),
     (1, {"status": "failed"}, "", "run_sim: scenario x\nrun_sim: node 'outer_loop' exited "

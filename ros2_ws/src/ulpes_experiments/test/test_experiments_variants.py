@@ -42,11 +42,16 @@ def test_written_variant_is_a_valid_plant_parameter_set(tmp_path, scenarios_dir)
 
 def test_every_study_parameter_names_a_parameter_of_the_scenarios(scenarios_dir):
     # the names table is the one place parameter names live: each role must exist in case1 or
-    # be one the studies add (exo offset, hand-over switch,
-    # loop delay are node defaults not in case1)
+    # be one the studies add or read (exo offset, hand-over switch, loop delay, the random
+    # draws of Case 3 are node defaults not in case1); every one is declared by its node
+    from ulpes_bringup.scenario import effective_scenario
+
     case1 = load_scenario("case1", scenarios_dir)
-    optional = {"exo_offset", "handover", "command_delay"}
+    declared = effective_scenario("case1", scenarios_dir=scenarios_dir).values
+    optional = {"exo_offset", "handover", "command_delay", "mass_spread", "angle_noise",
+                "velocity_noise"}
     for role, (node, name) in names.PARAMETERS.items():
+        assert name in declared[node], (role, node, name)
         if role not in optional:
             assert names.value(case1, role) is not None, (role, node, name)
     assert names.override(tde_alpha=2.0, exo_armature=[1, 1]) == {

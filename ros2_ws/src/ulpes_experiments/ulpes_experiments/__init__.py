@@ -8,6 +8,8 @@
   runs as tasks, progress, Ctrl-C cancellation;
 - :mod:`.metrics`, :mod:`.stats`, :mod:`.tables`: the studies' metrics (funnel use, transient
   windows, TDE margin), statistics over runs, markdown tables;
-- the studies: :mod:`.compare`, :mod:`.sweep`, :mod:`.handover`, :mod:`.montecarlo`
+- the studies: :mod:`.compare`, :mod:`.sweep`, :mod:`.handover`, :mod:`.montecarlo`,
+  :mod:`.jr_study`, :mod:`.delay_study`, :mod:`.tune` (with :mod:`.objective` and
+  :mod:`.tune_report`: every law's declared gains tuned on the same budget)
   (``scripts/<name>.py`` are their command lines).
 """

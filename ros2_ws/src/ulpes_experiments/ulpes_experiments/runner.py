@@ -102,7 +102,8 @@ def classify(returncode, summary: Mapping | None, plant_log: str = "",
         return "interrupted", "interrupted"
     diverged_line = next((ln.strip() for ln in plant_log.splitlines() if "diverged" in ln), "")
     if status == "diverged" or diverged_line:
-        return "diverged", _after(diverged_line, "]: ") or "plant diverged"
+        return "diverged", (_after(diverged_line, "]: ") or str(summary.get("diverged") or "")
+                            or "plant diverged")
     if status == "ok" and returncode == 0:
         return "ok", ""
     if status.startswith("failed:"):
