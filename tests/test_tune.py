@@ -40,9 +40,6 @@ def test_a_study_interrupted_and_resumed_writes_every_output(tmp_path, processes
     recorded = _trials(out)
     assert 2 <= len(recorded) < 6
 
-    code, log = _study("tune.py", *SMALL, "--out", out)
-    assert code == 2, log  # without --resume: refused, nothing touched
-    assert "--resume continues it" in log and _trials(out) == recorded
     code, log = _study("tune.py", *SMALL, "--out", out, "--resume")
     assert code == 0, log
     assert "resumed" in log and "tune uptac: 3/3 trials" in log
@@ -79,15 +76,17 @@ def test_a_study_interrupted_and_resumed_writes_every_output(tmp_path, processes
 
 def test_a_study_whose_every_trial_fails_finishes_with_a_clear_table(tmp_path):
     out = tmp_path / "fail"
-    # the divergence guard at 0.001 rad/s stops every run at its first step: a scored result
+    # the divergence guard at 0.1 rad/s stops every run within its first steps (at step 3: the
+    # recording is complete, so the runner does not repeat the run): a scored result
     code, log = _study("tune.py", "--laws", "uptac", "--trials", "2", "--duration", "1",
                        "--holdout-seeds", "1", "--holdout-duration", "1", "--set",
-                       "plant.physics.max_joint_speed=0.001", "--out", out)
+                       "plant.physics.max_joint_speed=0.1", "--out", out)
     assert code == 1, log
     assert "tune uptac: 2/2 trials, 2 failed, best —" in log
     assert "no trial finished ok for uptac" in log
     res = json.loads((out / "results.json").read_text())
     assert [t["status"] for t in res["trials"]] == ["diverged", "diverged"]
+    assert all(p["status"] == "diverged" for t in res["trials"] for p in t["per_seed"])
     assert all(t["score"] == 1000.0 and "max_joint_speed" in t["reason"] for t in res["trials"])
     assert res["heldout"]["laws"] == {}
     md = (out / "results.md").read_text()

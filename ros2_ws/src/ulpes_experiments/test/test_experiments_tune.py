@@ -174,10 +174,10 @@ def test_save_is_atomic(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
 
 
-def _toy_study(record, law, trials, batch, space, stop_after=None):
+def _toy_study(record, law, trials, batch, space, stop_after=None, startup=None):
     """tune_law's loop with a toy function instead of runs: ask a batch, tell in order."""
     dists = tune.distributions(space)
-    study = tune.make_study(0, trials)
+    study = tune.make_study(0, startup or tune.startup_trials(trials))
     study.enqueue_trial({d.key: d.low * 2.0 for d in space})
     done = tune.finished_trials(record, law)
     if done:
@@ -211,6 +211,11 @@ def test_a_resumed_study_is_the_uninterrupted_one(tmp_path):
     assert [t["params"] for t in resumed["trials"]] == [t["params"] for t in whole["trials"]]
     assert whole["trials"][0]["params"] == {"ipd.kp": 20.0, "ipd.kd": 2.0}  # the enqueued one
     assert len({json.dumps(t["params"]) for t in whole["trials"]}) == 9
+    # --resume with more trials: the recorded start-up count keeps the sampler the same
+    longer = _toy_study(json.loads(path.read_text()), "ipd", 12, 2, space,
+                        startup=tune.startup_trials(9))
+    assert [t["params"] for t in longer["trials"][:9]] == [t["params"] for t in whole["trials"]]
+    assert len(longer["trials"]) == 12
 
 
 def test_a_replay_that_differs_is_detected_and_rebuilt():
@@ -218,8 +223,8 @@ def test_a_replay_that_differs_is_detected_and_rebuilt():
     dists = tune.distributions(space)
     done = [{"law": "ipd", "number": 0, "params": {"ipd.kp": 11.0, "ipd.kd": 2.0},
              "score": 0.3, "status": "ok"}]
-    assert not tune.replay(tune.make_study(0, 5), done, dists, 1)
-    study = tune.rebuild(0, 5, done, dists)
+    assert not tune.replay(tune.make_study(0, 2), done, dists, 1)
+    study = tune.rebuild(0, 2, done, dists)
     assert len(study.trials) == 1 and study.best_value == 0.3
     assert study.ask(dict(dists)).number == 1
 

@@ -280,7 +280,8 @@ class Context:
     holdout_seeds: list[int]
     holdout_duration: float
     random_draws: bool
-    batch: int = 1
+    batch: int = 1                    # trials per batch (recorded with the study)
+    startup: int = 2                  # TPE's random start-up trials (recorded)
     stream: Any = None
 
     def spec(self, law: str, gains: Mapping, seed: int, duration: float) -> RunSpec:
@@ -291,21 +292,23 @@ class Context:
 
 def startup_trials(trials: int) -> int:
     """TPE's random start-up trials: a quarter of the budget, 2 to 10 (trial 0, the paper's
-    gains, is one of them)."""
+    gains, is one of them). Recorded with the study: a resumed study keeps it even when
+    --trials grows, so its sampler is the one that was interrupted."""
     return max(2, min(10, trials // 4))
 
 
-def make_study(seed: int, trials: int):
+def make_study(seed: int, startup: int):
+    """A minimising study with the seeded TPE sampler (``startup`` random trials first)."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup_trials(trials),
+    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup,
                                          multivariate=True, constant_liar=True)
     return optuna.create_study(direction="minimize", sampler=sampler)
 
 
-def sampler_text(seed: int, trials: int) -> str:
-    return (f"Optuna TPESampler(seed={seed}, n_startup_trials={startup_trials(trials)}, "
+def sampler_text(seed: int, startup: int) -> str:
+    return (f"Optuna TPESampler(seed={seed}, n_startup_trials={startup}, "
             "multivariate=True, constant_liar=True), ask-and-tell, minimise")
 
 
@@ -322,12 +325,12 @@ def replay(study, done: Sequence[Mapping], dists: Mapping, batch: int) -> bool:
     return True
 
 
-def rebuild(seed: int, trials: int, done: Sequence[Mapping], dists: Mapping):
+def rebuild(seed: int, startup: int, done: Sequence[Mapping], dists: Mapping):
     """A new study holding the recorded trials (another Optuna version proposes other points:
     the history is kept, the sampler's random state is new)."""
     import optuna
 
-    study = make_study(seed, trials)
+    study = make_study(seed, startup)
     for rec in done:
         study.add_trial(optuna.trial.create_trial(params=rec["params"],
                                                   distributions=dict(dists),
@@ -340,7 +343,7 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
     space = ctx.spaces[law]
     dists = distributions(space)
     paper_point = point_of(ctx.paper[law], space)
-    study = make_study(ctx.sampler_seed, ctx.trials)
+    study = make_study(ctx.sampler_seed, ctx.startup)
     enqueued = inside(paper_point, space)
     if enqueued:
         study.enqueue_trial(paper_point)
@@ -348,7 +351,7 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
     progress = TrialProgress(law, max(ctx.trials, len(done)), ctx.stream)
     if done:
         if not replay(study, done, dists, ctx.batch):
-            study = rebuild(ctx.sampler_seed, ctx.trials, done, dists)
+            study = rebuild(ctx.sampler_seed, ctx.startup, done, dists)
             progress.stream.write(f"tune {law}: the sampler proposed other points than the "
                                   "recorded ones (another Optuna?): the study is re-created "
                                   "from the recorded trials\n")
@@ -493,7 +496,7 @@ def setup(args, repo: Path) -> Context:
     from ulpes_bringup.scenario import ScenarioError, effective_scenario
     from ulpes_common.paramspec import ParameterError
 
-    laws = T.split_names(args.laws)
+    laws = list(dict.fromkeys(T.split_names(args.laws)))
     if not laws:
         raise ValueError("--laws names no law")
     if args.trials < 1:
@@ -630,7 +633,9 @@ def main(argv=None, repo: Path | None = None) -> int:
             record["batch_size"] = 1 if args.serial else math.ceil(engine.free_slots()
                                                                    / len(ctx.seeds))
         ctx.batch = int(record["batch_size"])
-        record["sampler"] = sampler_text(ctx.sampler_seed, ctx.trials)
+        record.setdefault("n_startup_trials", startup_trials(ctx.trials))
+        ctx.startup = int(record["n_startup_trials"])
+        record["sampler"] = sampler_text(ctx.sampler_seed, ctx.startup)
         save(record, path)
         for law in ctx.laws:
             tune_law(ctx, law, record, path)
