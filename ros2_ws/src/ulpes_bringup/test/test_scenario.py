@@ -66,7 +66,8 @@ def test_a_partial_graph_waits_only_for_publishers_that_will_exist(tmp_path):
         "/ulpes/exo/torque_command", "/ulpes/recorder/ready"]
     ready = s.values["recorder"]["ready.wait_for_topics"]
     assert set(ready) == {"/clock", "/ulpes/exo/joint_states", "/ulpes/patient/joint_states",
-                          "/ulpes/plant/interaction", "/diagnostics",
+                          "/ulpes/plant/interaction", "/diagnostics", "/robot_description",
+                          "/tf_static", "/tf", "/ulpes/visualization/markers",
                           "/ulpes/exo/torque_command"}
     assert ready == [t for t in default_ready if t in ready]  # the recorder's own order
     # without a recorder nothing waits for its ready topic; the inner loop alone waits for none
