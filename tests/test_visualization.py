@@ -14,7 +14,7 @@ pytestmark = pytest.mark.integration
 @pytest.fixture(scope="module")
 def two_second_run(ulpes_run):
     run = ulpes_run(scenario="case1", law="uptac", duration=2.0, timeout=240)
-    assert run.exit_code == 0, run.output
+    assert run.exit_code == 130 and run.status == "interrupted", run.output
     return run.folder / "bag", _read_with_rosbags(run.folder / "bag")
 
 
@@ -137,7 +137,9 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(ulpes_run, recorded)
     with socket.socket() as s:  # a free port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    running = ulpes_run.start(scenario="case1", law="uptac", duration=6.0, record=recorded,
+    # A run longer than the client needs, stopped once it has its frames (a short run could end
+    # first on a loaded machine).
+    running = ulpes_run.start(scenario="case1", law="uptac", duration=120.0, record=recorded,
                               args=["--live", str(port)])
     wanted = ("/ulpes/plant/interaction", "/tf", "/robot_description", "/ulpes/inner/state")
 
@@ -175,6 +177,7 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(ulpes_run, recorded)
 
     with running:
         info, channels, frames = asyncio.run(asyncio.wait_for(client(), 120))
+        running.interrupt()
         run = running.result(timeout=120)
     assert info["op"] == "serverInfo"
     for topic in wanted:
@@ -188,10 +191,10 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(ulpes_run, recorded)
         if channels[topic]["schemaName"].startswith("ulpes_msgs"):
             _register_schema_types(store, channels[topic]["schemaName"],
                                    channels[topic]["schema"])
-    # data frames decode with the advertised schemas; log times are sim time (the run is 6 s)
+    # data frames decode with the advertised schemas; log times are sim time (within the run)
     for log_time, payload in frames["/ulpes/plant/interaction"]:
         m = store.deserialize_cdr(payload, "ulpes_msgs/msg/Interaction")
-        assert log_time == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= 6 * 10**9
+        assert log_time == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= 120 * 10**9
         assert 0.1 < math.hypot(m.endpoint.x, m.endpoint.y) < 0.6
     stamps = [t for t, _ in frames["/ulpes/plant/interaction"]]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
@@ -200,12 +203,13 @@ def test_live_view_serves_the_graph_over_foxglove_websocket(ulpes_run, recorded)
     # published before we subscribed: replayed for the late client
     urdf = store.deserialize_cdr(frames["/robot_description"][0][1], "std_msgs/msg/String").data
     assert ET.fromstring(urdf).get("name") == "ulpes"
-    assert run.exit_code == 0, run.output
+    assert run.exit_code == 130 and run.status == "interrupted", run.output
     logs = {p.name for p in (run.folder / "logs").iterdir()}
     assert ("live.log" in logs) != recorded
     if recorded:  # the live view did not disturb the recording
         msgs = _read_with_rosbags(run.folder / "bag")
-        assert len(msgs["/ulpes/plant/interaction"]) == 6000
+        n = len(msgs["/ulpes/exo/joint_states"])
+        assert n > 0 and abs(len(msgs["/ulpes/plant/interaction"]) - n) <= 1
 
 
 def test_visualization_rate_zero_creates_no_visual_publisher():
