@@ -296,14 +296,17 @@ def cancel(refs: list, stream=None, grace: float = CANCEL_GRACE) -> None:
         stream.flush()
         for r in refs:
             ray.cancel(r, force=False)
+        left = refs
         try:
             deadline = time.monotonic() + grace
-            left = refs
             while left and time.monotonic() < deadline:
                 _, left = ray.wait(left, num_returns=len(left), timeout=1.0)
         except KeyboardInterrupt:
             pass
-        for r in refs:
+        # Force only what is still running: a force-cancel of a task that already ended hit a
+        # fatal check in Ray 2.60's task manager ("Tried to complete task that was not
+        # pending", seen under load in tests/test_studies.py; cf. ray-project/ray#39145).
+        for r in left:
             try:
                 ray.cancel(r, force=True)
             except Exception:
