@@ -20,7 +20,6 @@ whole group leaves what the MCAP's completed chunks hold, as with the thread.
 """
 from __future__ import annotations
 
-import collections
 import json
 import pickle
 import resource
@@ -30,32 +29,25 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .bag_sink import BagSink, leading_time_ns
+from .bag_sink import BagSink, SinkQueue
 from .bag_writer import BagExistsError, BagWriter
 
 _LENGTH = struct.Struct("<Q")
 # Operations other than messages (key >= 0): (op, args).
-_REGISTER, _METADATA, _ATTACHMENT, _CUSTOM, _CLOSE = -1, -2, -3, -4, -5
+_METADATA, _ATTACHMENT, _CUSTOM, _CLOSE = -2, -3, -4, -5  # -1: SinkQueue's registration
 
 
-class ProcessBagSink:
+class ProcessBagSink(SinkQueue):
     """Parent side: queue in this process, BagWriter in a child process."""
 
     def __init__(self, folder: str | Path, *, chunk_size: int, compression: str,
                  period: float = 0.01):
-        self._queue: collections.deque = collections.deque()
-        self.put = self._queue.append  # (key, cdr_bytes): the only work a callback does
+        super().__init__()
         self._period = period
-        self._next_key = 0
-        self._key_lock = threading.Lock()
-        self.topic_of: dict[int, str] = {}
-        self.max_backlog = 0
-        self.error: BaseException | None = None
-        self.clock_span: list[tuple[float, int]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._ship_loop, name="bag_ship", daemon=True)
         self._proc = subprocess.Popen(
@@ -69,28 +61,6 @@ class ProcessBagSink:
             raise cls(reply["message"])
         self.folder = Path(reply["folder"])
 
-    # --- any thread ----------------------------------------------------------------------------
-    def register(self, topic: str, type_name: str, definition: str,
-                 offered_qos_profiles: Sequence[Mapping] = ()) -> int:
-        with self._key_lock:
-            key = self._next_key
-            self._next_key += 1
-        self.topic_of[key] = topic
-        self._queue.append((_REGISTER, (key, topic, type_name, definition,
-                                        list(offered_qos_profiles))))
-        return key
-
-    def put_clock(self, item: tuple[int, bytes]) -> None:
-        """:meth:`put` for /clock: also notes the wall time of arrival (real-time factor)."""
-        sim_ns = leading_time_ns(item[1])
-        if sim_ns is not None:
-            entry = (time.monotonic(), sim_ns)
-            if len(self.clock_span) < 2:
-                self.clock_span.append(entry)
-            else:
-                self.clock_span[1] = entry
-        self._queue.append(item)
-
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         self._queue.append((_METADATA, (name, dict(data))))
 
@@ -100,16 +70,6 @@ class ProcessBagSink:
 
     def set_custom_data(self, data: Mapping[str, str]) -> None:
         self._queue.append((_CUSTOM, dict(data)))
-
-    @property
-    def backlog(self) -> int:
-        return len(self._queue)
-
-    def real_time_factor(self) -> float | None:
-        if len(self.clock_span) < 2:
-            return None
-        (w0, s0), (w1, s1) = self.clock_span[0], self.clock_span[-1]
-        return (s1 - s0) / 1e9 / (w1 - w0) if w1 > w0 else None
 
     def start(self) -> None:
         self._thread.start()

@@ -70,38 +70,25 @@ def leading_time_ns(cdr: bytes) -> int | None:
     return max(0, sec * 1_000_000_000 + nanosec)
 
 
-class BagSink:
-    """Topic registrations and messages go through one FIFO, so the writer sees them in the order
-    they happened. Call :meth:`register` and :meth:`put` from any thread; everything touching the
-    BagWriter runs in the sink's thread.
-    """
+class SinkQueue:
+    """The part of a sink that callbacks touch: one FIFO of topic registrations and messages (so
+    the writer sees them in the order they happened), the registration keys, and the wall/sim
+    times of the first and last /clock message (the real-time factor). Call :meth:`register` and
+    :meth:`put` from any thread."""
 
     _REGISTER = -1
 
-    def __init__(self, bag: BagWriter, *, metadata_period: float = 5.0, idle_sleep: float = 0.005):
-        self.bag = bag
+    def __init__(self):
         self._queue: collections.deque = collections.deque()
         self.put = self._queue.append  # (key, cdr_bytes): the only work a callback does
-        self._metadata_period = metadata_period
-        self._idle_sleep = idle_sleep
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="bag_sink", daemon=True)
         self._next_key = 0
         self._key_lock = threading.Lock()
-        # Writer-thread state.
-        self._channels: dict[int, int] = {}
-        self._rules: dict[int, str] = {}
-        self._last_ns: dict[int, int] = {}
-        self._latest_clock_ns = 0
-        self._clock_keys: set[int] = set()
         self.topic_of: dict[int, str] = {}
-        self.written = 0
         self.max_backlog = 0
         self.error: BaseException | None = None
         # Wall/sim times of the first and last /clock message, for the real-time factor.
         self.clock_span: list[tuple[float, int]] = []
 
-    # --- any thread ----------------------------------------------------------------------------
     def register(self, topic: str, type_name: str, definition: str,
                  offered_qos_profiles: Sequence[Mapping] = ()) -> int:
         """Queue a topic registration; returns the key to :meth:`put` its messages with."""
@@ -128,6 +115,33 @@ class BagSink:
     def backlog(self) -> int:
         return len(self._queue)
 
+    def real_time_factor(self) -> float | None:
+        """Sim seconds per wall second between the first and last /clock message."""
+        if len(self.clock_span) < 2:
+            return None
+        (w0, s0), (w1, s1) = self.clock_span[0], self.clock_span[-1]
+        return (s1 - s0) / 1e9 / (w1 - w0) if w1 > w0 else None
+
+
+class BagSink(SinkQueue):
+    """A :class:`SinkQueue` drained into a BagWriter by one background thread (everything
+    touching the BagWriter runs in the sink's thread)."""
+
+    def __init__(self, bag: BagWriter, *, metadata_period: float = 5.0, idle_sleep: float = 0.005):
+        super().__init__()
+        self.bag = bag
+        self._metadata_period = metadata_period
+        self._idle_sleep = idle_sleep
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bag_sink", daemon=True)
+        # Writer-thread state.
+        self._channels: dict[int, int] = {}
+        self._rules: dict[int, str] = {}
+        self._last_ns: dict[int, int] = {}
+        self._latest_clock_ns = 0
+        self._clock_keys: set[int] = set()
+        self.written = 0
+
     def start(self) -> None:
         self._thread.start()
 
@@ -145,13 +159,6 @@ class BagSink:
         if self.error is not None:
             raise RuntimeError(f"bag writer thread failed: {self.error!r}") from self.error
         return self.bag.message_counts
-
-    def real_time_factor(self) -> float | None:
-        """Sim seconds per wall second between the first and last /clock message."""
-        if len(self.clock_span) < 2:
-            return None
-        (w0, s0), (w1, s1) = self.clock_span[0], self.clock_span[-1]
-        return (s1 - s0) / 1e9 / (w1 - w0) if w1 > w0 else None
 
     # --- sink thread ---------------------------------------------------------------------------
     def _run(self) -> None:
