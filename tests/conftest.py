@@ -1,7 +1,6 @@
 """Shared fixtures for integration tests: a private ROS domain and process cleanup."""
 from __future__ import annotations
 
-import itertools
 import os
 import signal
 import subprocess
@@ -14,26 +13,20 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "scripts"))
 
-# Domains 20-59 belong to tests/ (the record package's tests use 60-69); each test gets its own.
-# 10-14 are the domain-reservation tests' (run_sim reserves from 70-101 by default).
-_domains = itertools.count(20 + (os.getpid() % 4) * 10)
+# Domains 20-59 belong to tests/ (the record package's tests use 60-69); each test reserves one
+# host-wide for its duration (ulpes_testing's reservation, as run_sim's), so concurrent test
+# runs (pytest -n 2, two clones) never share one. 10-14 are the domain-reservation tests'
+# (run_sim reserves from 70-101 by default).
+TEST_DOMAINS = "20-59"
 
 
 @pytest.fixture
 def ros_env():
     """Environment for child processes: own ROS_DOMAIN_ID, discovery on localhost only."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(next(_domains))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
-    return env
+    from ulpes_testing.domain import reserve
 
-
-def _die_with_parent() -> None:
-    """In the child: SIGTERM when the test process dies, even by SIGKILL (no orphans)."""
-    import ctypes
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    with reserve(TEST_DOMAINS) as domain:
+        yield dict(domain.env)
 
 
 class Processes:
@@ -43,8 +36,11 @@ class Processes:
         self.procs: list[subprocess.Popen] = []
 
     def start(self, args, env, **kw) -> subprocess.Popen:
+        from ulpes_bringup.processes import die_with_parent, prepare_die_with_parent
+
+        prepare_die_with_parent()  # SIGTERM when the test process dies, even by SIGKILL
         kw = {"stdout": subprocess.PIPE, "stderr": subprocess.STDOUT, "text": True, **kw}
-        p = subprocess.Popen(args, env=env, start_new_session=True, preexec_fn=_die_with_parent,
+        p = subprocess.Popen(args, env=env, start_new_session=True, preexec_fn=die_with_parent,
                              **kw)
         self.procs.append(p)
         return p
