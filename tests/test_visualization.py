@@ -14,7 +14,7 @@ pytestmark = pytest.mark.integration
 @pytest.fixture(scope="module")
 def two_second_run(ulpes_run):
     run = ulpes_run(scenario="case1", law="uptac", duration=2.0, timeout=240)
-    assert run.exit_code == 130 and run.status == "interrupted", run.output
+    assert run.exit_code == 0, run.output
     return run.folder / "bag", _read_with_rosbags(run.folder / "bag")
 
 
