@@ -179,6 +179,7 @@ def test_a_graph_node_dies(ulpes_graph):
 
 def test_a_wait_times_out(ulpes_graph):
     with ulpes_graph(nodes=["plant"], duration=5.0, wait_for=[]) as g:  # nobody answers
+        g.wait_for_log("plant", "start-up condition met", timeout=120)  # not a race: started
         g.wait_for_step(100, timeout=1)
 '''
 
