@@ -129,9 +129,10 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
                 writer_cpu_s: float | None, steps: int, costs: dict) -> list[tuple[str, float]]:
     """One recorded one-process step split into (part, µs): the model (the direct loop), building
     and publishing the per-step messages (encode + publish to no reader, per message), their
-    delivery and take (per reader of the graph's nodes in the process; the hosted recorder
-    taps the bytes and the hosted nodes share one sim-time source, so /clock and the inner state
-    have none), the executor and the rest (what the unrecorded graph costs beyond those),
+    in-process delivery (per reader of the graph's nodes in the process, through the host's
+    queue, ``topics.LocalDelivery``; the hosted recorder taps the bytes and the hosted nodes
+    share one sim-time source, so /clock and the inner state have none), the executor and the
+    rest (what the unrecorded graph costs beyond those),
     recording on the graph's thread (recorded − unrecorded) and recording elsewhere (the bag
     writer process's CPU time per step, on the other core)."""
     from ulpes_common import topics
@@ -142,11 +143,11 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
         row = costs[case]
         readers = sum(name in topics.SUBSCRIBED.get(n, ()) for n in hosted)
         build += row["encode"] + row["bytes/none"]
-        delivery += readers * max(0.0, row["bytes/1 raw"] - row["bytes/none"])
+        delivery += readers * max(0.0, row["bytes/1 local"] - row["bytes/none"])
     rest = graph_us - direct_us - build - delivery
     return [("model (plant + controllers, the direct loop)", direct_us),
             ("building and publishing the per-step messages", build),
-            ("delivery and take (per reader)", delivery),
+            ("in-process delivery (per reader)", delivery),
             ("executor and the rest", rest),
             ("recording, on the graph's thread", recorded_us - graph_us),
             ("recording elsewhere (bag writer process, CPU)",

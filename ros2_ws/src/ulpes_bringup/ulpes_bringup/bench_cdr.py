@@ -12,6 +12,9 @@ far steadier than wall time, ``--clock wall``, which also counts the time others
 * ``msg/1 raw``, ``bytes/1 raw``: the same to one ``raw=True`` subscriber in this process (one
   context, as in the one-process graph), each batch of publishes followed by an EventsExecutor
   taking every message: publish, delivery and take;
+* ``bytes/1 local``: ``publish(bytes)`` to no DDS reader plus one in-process reader of the
+  one-process graph's queue (``topics.LocalDelivery``), drained after each batch: publish, queue
+  and callback, what a hosted reader costs there;
 * ``saved``: (fill + msg/1 raw) − (encode + bytes/1 raw), what a node saves per message.
 
 The node runs on its own reserved ROS domain (ulpes_bringup.domains), localhost discovery.
@@ -34,7 +37,8 @@ POINT = (0.4, -0.1, 0.0)
 #: What one step of the graph publishes, by case name (both joint states: 2).
 STEP_MIX = {"Clock": 1, "JointState": 2, "Interaction": 1, "AssistReference": 1,
             "JointTorqueCommand": 1, "InnerLoopState": 1}
-COLUMNS = ("encode", "fill", "msg/none", "bytes/none", "msg/1 raw", "bytes/1 raw", "saved")
+COLUMNS = ("encode", "fill", "msg/none", "bytes/none", "msg/1 raw", "bytes/1 raw",
+           "bytes/1 local", "saved")
 BATCH = 500  # publishes between two drains of the subscriber (its history holds them all)
 
 
@@ -135,7 +139,7 @@ def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "c
     """The columns of one message type (see the module docstring)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from ulpes_common.topics import graph_qos
+    from ulpes_common.topics import LocalDelivery, TappedPublisher, graph_qos
 
     msg = case.msg_type()
     case.fill(msg, 1_000_000)
@@ -195,13 +199,24 @@ def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "c
                     executor.spin_once(timeout_sec=1.0)
         return run
 
+    local = LocalDelivery()
+    local_pub = TappedPublisher(lonely, [], [on_bytes], local)
+
+    def delivered_locally(n):
+        p = local_pub.publish
+        for start in range(0, n, BATCH):
+            for _ in range(min(BATCH, n - start)):
+                p(data)
+            local.drain(float("inf"))
+
     row = {"message": case.name, "bytes": len(data),
            "encode": per_call_us(encode, count * 4),
            "fill": per_call_us(fill, count),
            "msg/none": per_call_us(publish(lonely, msg), count),
            "bytes/none": per_call_us(publish(lonely, data), count),
            "msg/1 raw": per_call_us(delivered(msg), count),
-           "bytes/1 raw": per_call_us(delivered(data), count)}
+           "bytes/1 raw": per_call_us(delivered(data), count),
+           "bytes/1 local": per_call_us(delivered_locally, count)}
     row["saved"] = row["fill"] + row["msg/1 raw"] - row["encode"] - row["bytes/1 raw"]
     node.destroy_subscription(sub)
     node.destroy_publisher(watched)

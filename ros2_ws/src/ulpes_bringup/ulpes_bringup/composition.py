@@ -2,9 +2,12 @@
 
 What a ROS 2 component container does, for rclpy (which has none): the same node classes as the
 per-node graph (``PlantNode``, ``OuterLoopNode``, ``InnerLoopNode``, optionally ``Recorder``),
-the same topics, QoS and parameters, created in one context and spun by one executor. Messages
-still go through the middleware (rclpy has no intra-process transport), but a step's eight
-messages never leave the process and no step waits for the operating system to wake another one.
+the same topics, QoS and parameters, created in one context and spun by one executor. rclpy has
+no intra-process transport, so the host gives its nodes one (``ulpes_common.topics.
+enable_local_delivery``): a per-step message from a hosted publisher to a hosted reader goes
+through an in-process queue, in publication order, while the same bytes still go out over DDS to
+every reader outside the process (a user's node, Foxglove, ``ros2 bag record``). No step waits
+for the operating system to wake another process, or for DDS.
 
     python -m ulpes_bringup.composition [--nodes outer_loop,inner_loop,plant]
                                         [--ros-args --params-file params.yaml]
@@ -39,6 +42,8 @@ DEFAULT_NODES = ("outer_loop", "inner_loop", "plant")
 
 #: Wall time the other nodes get to answer the plant's last state once it has finished.
 FINAL_ANSWER_WINDOW = 0.3
+#: Wall time one drain of the in-process queue may take before the executor runs the rest.
+DRAIN_BUDGET = 0.002
 EXIT_NODE_FAILED = 1
 #: What the host logs when a node raised (it also reports the outcome under the node's name,
 #: ulpes_common.outcome, which is what run_sim reads).
@@ -100,11 +105,12 @@ class Host:
             self._done.set_result(signum)
 
     def create(self) -> None:
-        # A hosted recorder takes the graph's raw topics at their publishers (topics.
-        # add_local_tap) instead of through one more DDS reader per topic.
-        if "recorder" in self.names:
-            from ulpes_common import topics
-            topics.enable_local_taps()
+        # The raw topics the hosted nodes publish reach the hosted readers in-process (topics.
+        # enable_local_delivery), and a hosted recorder takes them at their publishers (topics.
+        # add_local_tap): no DDS reader, take or dispatch per message inside the process. DDS
+        # still carries every message to readers outside it.
+        from ulpes_common import topics
+        topics.enable_local_delivery(self.names)
         for name in self.names:
             try:
                 self.nodes[name] = node_class(name)()
@@ -120,41 +126,47 @@ class Host:
 
     def share_time_source(self) -> None:
         """One sim-time source for the process: the hosted plant's /clock publications set the
-        ROS clock of every hosted node on sim time, in place of rclpy's one TimeSource and typed
-        /clock reader per node (each reader costs a delivery, a take and rclpy's message
-        conversion per step). The plant still publishes /clock for everyone outside."""
-        from rclpy.clock import ClockType
-        from rclpy.time import Time
-
+        ROS clock of every hosted node on sim time, in place of rclpy's TimeSource and typed
+        /clock reader per node (node_runtime.detach_time_sources). The plant still publishes
+        /clock for everyone outside; without a hosted plant each node gets a raw reader."""
         plant = self.nodes.get("plant")
         if plant is None:
+            for node in self.nodes.values():
+                self._runtime.read_clock_raw(node)
             return
-        clocks = []
-        for node in self.nodes.values():
-            source = node._time_source  # rclpy has no public way to share one; see docstring
-            if not source.ros_time_is_active:
-                continue
-            if source._clock_sub is not None:
-                node.destroy_subscription(source._clock_sub)
-                source._clock_sub = None
-            clocks.append(node.get_clock())
-        if not clocks:
+        set_sim_time = self._runtime.detach_time_sources(self.nodes.values())
+        if set_sim_time is not None:
+            plant.clock_listeners.append(set_sim_time)
+            self.logger.info("one sim-time source for the hosted nodes: the plant")
+
+    def deliver_locally(self) -> None:
+        """The executor drains the in-process queue (topics.drain_local) when woken: a step's
+        messages are delivered in order, in one callback, for at most DRAIN_BUDGET wall seconds
+        at a time, so timers and DDS traffic still run between steps. The wake is a zero-period
+        steady timer, reset when the queue stops being empty (rclpy 7.1.6's EventsExecutor
+        refuses guard conditions: "Guard conditions not supported")."""
+        from rclpy.clock import Clock, ClockType
+
+        from ulpes_common import topics
+
+        if not topics.local_delivery_topics():
             return
-        ros_time = ClockType.ROS_TIME
 
-        def set_sim_time(ns: int) -> None:
-            now = Time(nanoseconds=ns, clock_type=ros_time)
-            for clock in clocks:
-                clock.set_ros_time_override(now)
+        def on_wake() -> None:
+            wake.cancel()
+            topics.drain_local(DRAIN_BUDGET)
 
-        plant.clock_listeners.append(set_sim_time)
-        self.logger.info(f"one sim-time source for {len(clocks)} hosted node(s): the plant")
+        node = next(iter(self.nodes.values()))
+        wake = node.create_timer(0.0, on_wake, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wake.cancel()
+        topics.set_local_wake(wake.reset)
 
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             self.create()
             self.share_time_source()
+            self.deliver_locally()
             from ulpes_common.node_runtime import make_executor
 
             plant = self.nodes.get("plant")

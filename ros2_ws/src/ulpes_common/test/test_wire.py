@@ -28,6 +28,22 @@ def test_joint_state(frame, names):
     assert v.effort == tuple(m.effort)
 
 
+def test_joint_states_of_publishers_with_other_names_in_turn_are_each_read_right():
+    """The reader caches the names block it walked last: alternating publishers (other frame,
+    other names, names of a prefix's length) must each be read from their own bytes."""
+    msgs = []
+    for frame, names in (("", ("a", "b")), ("base", ("a", "b")), ("", ("ab",)),
+                         ("", ("a", "bc", "d")), ("", ())):
+        m = JointState(name=list(names))
+        _stamp(m, 1, 2, frame)
+        m.position = [float(len(msgs) + i) for i in range(len(names))]
+        m.velocity = [-1.0] * len(names)
+        msgs.append(m)
+    for m in msgs * 3:
+        v = wire.joint_state(serialize_message(m))
+        assert v.position == tuple(m.position) and v.velocity == tuple(m.velocity)
+
+
 @pytest.mark.parametrize("frame", FRAMES)
 def test_assist_reference(frame):
     m = AssistReference()

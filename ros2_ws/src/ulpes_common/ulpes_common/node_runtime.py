@@ -83,6 +83,62 @@ def wait_for_acks(nodes, timeout: float = 5.0) -> None:
                 return
 
 
+def detach_time_sources(nodes) -> Callable[[int], None] | None:
+    """Take rclpy's typed /clock reader away from each of ``nodes`` that is on sim time, and
+    return ``set_sim_time(ns)``, which sets all their ROS clocks (None: no node on sim time).
+
+    rclpy's TimeSource gives every node on sim time a typed /clock reader: at 1 kHz that is a
+    delivery, a take and rclpy's message conversion per step and node (~33 µs here). The
+    caller feeds ``set_sim_time`` from one cheaper source: the hosted plant's publications (the
+    one-process graph) or one raw reader (:func:`read_clock_raw`). rclpy has no public way to
+    share a TimeSource, hence its private fields; a later ``use_sim_time`` change made at run
+    time would give the node its typed reader back."""
+    from rclpy.clock import ClockType
+    from rclpy.time import Time
+
+    clocks = []
+    for node in nodes:
+        source = node._time_source
+        if not source.ros_time_is_active:
+            continue
+        if source._clock_sub is not None:
+            node.destroy_subscription(source._clock_sub)
+            source._clock_sub = None
+        clocks.append(node.get_clock())
+    if not clocks:
+        return None
+    ros_time = ClockType.ROS_TIME
+
+    def set_sim_time(ns: int) -> None:
+        now = Time(nanoseconds=ns, clock_type=ros_time)
+        for clock in clocks:
+            clock.set_ros_time_override(now)
+
+    return set_sim_time
+
+
+def read_clock_raw(node) -> bool:
+    """Give a node on sim time a raw /clock reader (``wire.clock_ns``) in place of rclpy's
+    typed one, with the TimeSource's QoS (best effort, depth 1). False: not on sim time."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from ulpes_common import topics, wire
+
+    set_sim_time = detach_time_sources([node])
+    if set_sim_time is None:
+        return False
+    clock_ns = wire.clock_ns
+
+    def on_clock(data: bytes) -> None:
+        set_sim_time(clock_ns(data))
+
+    topics.create_graph_subscription(
+        node, ClockMsg, topics.CLOCK, on_clock,
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True, local=False)
+    return True
+
+
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,
              args=None) -> int:
     """Create the node with ``factory`` inside an initialised context and spin it until done.
@@ -105,6 +161,7 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
     node = None
     try:
         node = factory()
+        read_clock_raw(node)
         kind = executor_kind or getattr(node, "executor_kind", "events")
         executor = make_executor(kind)
         executor.add_node(node)

@@ -4,6 +4,8 @@ No rclpy import at module level beyond the QoS helper, so the names can be used 
 """
 from __future__ import annotations
 
+import collections
+import time
 from dataclasses import dataclass
 
 CLOCK = "/clock"
@@ -208,8 +210,9 @@ def create_table_publisher(node, msg_type, topic: str):
     :func:`create_graph_publisher`). A topic missing from the table is refused: every gate and
     document made from the table would miss it.
 
-    With local taps on (:func:`enable_local_taps`: the one-process graph) the publisher of a
-    ``raw`` topic also hands every payload it publishes to the process's taps."""
+    With local taps on (:func:`enable_local_taps`, :func:`enable_local_delivery`: the
+    one-process graph) the publisher of a ``raw`` topic also hands every payload it publishes to
+    the process's taps and in-process readers."""
     spec = TOPICS.get(topic)
     if spec is None:
         raise KeyError(f"{topic} is not in ulpes_common.topics.PUBLISHED: add it there (name, "
@@ -219,20 +222,24 @@ def create_table_publisher(node, msg_type, topic: str):
     if _local is None or not spec.raw:
         return publisher
     _local.publishers.setdefault(topic, []).append((node.get_name(), node.get_namespace()))
-    return TappedPublisher(publisher, _local.taps.setdefault(topic, []))
+    return TappedPublisher(publisher, _local.taps.setdefault(topic, []),
+                           _local.readers.setdefault(topic, []), _local)
 
 
 class TappedPublisher:
-    """A raw topic's publisher that also gives each payload to local listeners (the recorder
-    hosted in the same process takes the bytes at the source: no DDS reader, no delivery, no
-    take per message). Publishes CDR bytes only; anything else of rclpy's Publisher is the
-    wrapped one's."""
+    """A raw topic's publisher that also gives each payload to this process's taps (the hosted
+    recorder takes the bytes at the source) and queues it for the process's in-process readers
+    (:func:`enable_local_delivery`): no DDS delivery, take or executor dispatch for them. DDS
+    still carries every payload to readers outside the process. Publishes CDR bytes only;
+    anything else of rclpy's Publisher is the wrapped one's, except that the subscription count
+    includes the in-process readers."""
 
-    __slots__ = ("_publisher", "_taps", "publish")
+    __slots__ = ("_publisher", "_readers", "publish")
 
-    def __init__(self, publisher, taps: list):
-        self._publisher, self._taps = publisher, taps
+    def __init__(self, publisher, taps: list, readers: list, local):
+        self._publisher, self._readers = publisher, readers
         send = publisher.publish
+        queue = local.queue
 
         def publish(data: bytes) -> None:
             if type(data) is not bytes:
@@ -241,27 +248,116 @@ class TappedPublisher:
             send(data)
             for tap in taps:
                 tap(data)
+            if readers:
+                idle = not queue and not local.draining
+                queue.extend([(reader, data) for reader in readers])
+                if idle and local.wake is not None:
+                    local.wake()
 
         self.publish = publish
+
+    def get_subscription_count(self) -> int:
+        return self._publisher.get_subscription_count() + len(self._readers)
 
     def __getattr__(self, name):
         return getattr(self._publisher, name)
 
 
-class _LocalTaps:
+class LocalSubscription:
+    """An in-process reader of a raw topic whose publisher runs in this process (what
+    :func:`create_graph_subscription` returns there): its callback gets the publisher's bytes
+    from the process's queue, in publication order (:func:`drain_local`)."""
+
+    __slots__ = ("topic_name", "callback")
+
+    def __init__(self, topic: str, callback):
+        self.topic_name, self.callback = topic, callback
+
+    def get_publisher_count(self) -> int:
+        return len(local_publishers(self.topic_name))
+
+
+class LocalDelivery:
+    """A process's taps, in-process readers and the queue between its publishers and readers
+    (one per process: :func:`enable_local_taps`, :func:`enable_local_delivery`)."""
+
     def __init__(self):
-        self.taps: dict[str, list] = {}        # topic -> callbacks(bytes)
+        self.taps: dict[str, list] = {}        # topic -> callbacks(bytes), called at publish
         self.publishers: dict[str, list] = {}  # topic -> [(node name, namespace)] tapped here
+        self.readers: dict[str, list] = {}     # topic -> in-process readers' callbacks(bytes)
+        self.delivered: frozenset = frozenset()  # topics read in-process (publisher hosted)
+        self.queue = collections.deque()       # (callback, bytes) not yet delivered
+        self.draining = False
+        self.wake = None                       # called when the queue stops being empty
+
+    def drain(self, budget_s: float = 0.002) -> int:
+        """Deliver queued payloads in order, also those queued meanwhile, for at most
+        ``budget_s`` wall seconds (then ``wake()`` again, so that the executor's timers and DDS
+        traffic run between lock-step steps). Returns how many were delivered. A reader's
+        exception propagates (the host reports the node); what is left stays queued."""
+        queue = self.queue
+        if not queue:
+            return 0
+        popleft, now = queue.popleft, time.monotonic
+        end = now() + budget_s
+        n = 0
+        self.draining = True
+        try:
+            while queue:
+                callback, data = popleft()
+                callback(data)
+                n += 1
+                if now() > end:
+                    break
+        finally:
+            self.draining = False
+        if queue and self.wake is not None:
+            self.wake()
+        return n
 
 
-_local: _LocalTaps | None = None
+_local: LocalDelivery | None = None
 
 
 def enable_local_taps() -> None:
     """Turn local taps on for this process (before its nodes create their publishers)."""
     global _local
     if _local is None:
-        _local = _LocalTaps()
+        _local = LocalDelivery()
+
+
+def enable_local_delivery(hosted_nodes, wake=None) -> None:
+    """In-process delivery for a process that hosts ``hosted_nodes`` (the one-process graph):
+    the raw topics those nodes publish reach this process's readers through a queue instead of
+    DDS (:func:`drain_local` delivers; ``wake()`` is called when it becomes non-empty).
+    Call before the nodes are created. rclpy has no intra-process transport; this is what a
+    C++ component container's intra-process communication does for the topics it owns.
+
+    Readers outside the process still get every payload over DDS. A second publisher of one of
+    these topics *outside* the process is not heard by this process's nodes (the recorder
+    still records it)."""
+    enable_local_taps()
+    hosted = set(hosted_nodes)
+    _local.delivered = frozenset(t.name for t in PUBLISHED if t.raw and t.publisher in hosted)
+    _local.wake = wake
+
+
+def set_local_wake(wake) -> None:
+    """Set the callable :func:`enable_local_delivery`'s queue calls when it stops being empty."""
+    if _local is not None:
+        _local.wake = wake
+        if wake is not None and _local.queue:  # published before there was a wake
+            wake()
+
+
+def drain_local(budget_s: float = 0.002) -> int:
+    """:meth:`LocalDelivery.drain` of this process (0 without local delivery)."""
+    return _local.drain(budget_s) if _local is not None else 0
+
+
+def local_delivery_topics() -> frozenset:
+    """Topics this process's raw readers get in-process (empty without local delivery)."""
+    return _local.delivered if _local is not None else frozenset()
 
 
 def local_taps_enabled() -> bool:
@@ -284,16 +380,23 @@ def local_publishers(topic: str) -> list:
     return list(_local.publishers.get(topic, ())) if _local is not None else []
 
 
-def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, raw: bool = False):
+def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, raw: bool = False,
+                              local: bool = True):
     """``node.create_subscription`` for a graph topic (QoS default :func:`subscription_qos`),
-    without the default QoS-event handlers (see :func:`create_graph_publisher`)."""
+    without the default QoS-event handlers (see :func:`create_graph_publisher`).
+
+    A raw reader of a topic this process publishes with in-process delivery on
+    (:func:`enable_local_delivery`) is a :class:`LocalSubscription` instead, unless ``local``
+    is False (a reader meant for publishers outside the process, as the recorder's)."""
+    if raw and local and _local is not None and topic in _local.delivered:
+        reader = LocalSubscription(topic, callback)
+        _local.readers.setdefault(topic, []).append(callback)
+        return reader
     from rclpy.event_handler import SubscriptionEventCallbacks
 
     return node.create_subscription(
         msg_type, topic, callback, subscription_qos() if qos is None else qos,
         event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=raw)
-
-
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds (the lock-step key; exact, no floats)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

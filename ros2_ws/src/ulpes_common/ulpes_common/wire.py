@@ -93,16 +93,35 @@ def _doubles(data: bytes, offset: int) -> tuple[tuple, int]:
     return struct.unpack_from(f"<{n}d", data, offset), end
 
 
+def clock_ns(data: bytes) -> int:
+    """rosgraph_msgs/Clock: the clock value in ns."""
+    if len(data) < 12 or data[1] != 1:
+        raise WireError("not a little-endian CDR payload" if len(data) >= 12 else "too short")
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+#: The last frame-and-names block a joint_state reader walked and the offset after it: a
+#: publisher sends the same frame_id and joint names every step, so the walk is done once.
+_names_block = [b"", 0]
+
+
 def joint_state(data: bytes) -> JointStateView:
     try:
         stamp, o = _header(data)
-        o = _align(o, 4)
-        (names,) = _U32.unpack_from(data, o)
-        o += 4
-        for _ in range(names):  # skip the names (any length)
+        block, end = _names_block
+        if end and data.startswith(block, 12):  # same frame_id and names as last time
+            o = end
+        else:
             o = _align(o, 4)
-            (n,) = _U32.unpack_from(data, o)
-            o += 4 + n
+            (names,) = _U32.unpack_from(data, o)
+            o += 4
+            for _ in range(names):  # skip the names (any length)
+                o = _align(o, 4)
+                (n,) = _U32.unpack_from(data, o)
+                o += 4 + n
+            if o <= len(data):
+                _names_block[:] = [data[12:o], o]
         position, o = _doubles(data, o)
         velocity, o = _doubles(data, o)
         effort, _ = _doubles(data, o)

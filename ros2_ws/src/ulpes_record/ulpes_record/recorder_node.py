@@ -312,7 +312,7 @@ class Recorder(Node):
                     record(data)
 
         rec.subscription = graph.create_graph_subscription(self, rec.msg_class, rec.topic,
-                                                           callback, qos, raw=True)
+                                                           callback, qos, raw=True, local=False)
 
     def _external_publishers(self, rec: _Recording) -> int:
         """Publishers of a tapped topic outside this process (a user's client, another graph)."""

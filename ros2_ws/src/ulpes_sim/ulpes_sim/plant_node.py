@@ -369,6 +369,9 @@ class PlantNode(Node):
                 self.counters["late_steps"] += 1
             self._t_due += self.plant.dt
             self._pace_one()
+            # Hosted with the controllers (one process): let them answer this state before the
+            # next catch-up step, as controllers in their own processes would meanwhile.
+            topics.drain_local()
             now = time.monotonic()
         if now - self._t_due > self.plant.dt:  # still behind: slip the schedule, do not race
             self._t_due = now

@@ -1,0 +1,167 @@
+"""In-process delivery of the one-process graph (topics.enable_local_delivery), on stand-in nodes:
+which topics go through the queue, the order of delivery, the wake, the budget, the counts the
+start-up gates read, and a reader that raises."""
+import pytest
+
+from ulpes_common import topics
+
+
+class _DdsPublisher:
+    def __init__(self, topic):
+        self.topic_name, self.sent, self.matched = topic, [], 0
+
+    def publish(self, data):
+        self.sent.append(data)
+
+    def get_subscription_count(self):
+        return self.matched
+
+
+class _Node:
+    """What create_table_publisher / create_graph_subscription use of an rclpy Node."""
+
+    def __init__(self, name):
+        self.name, self.publishers, self.subscriptions = name, {}, {}
+
+    def get_name(self):
+        return self.name
+
+    def get_namespace(self):
+        return "/"
+
+    def create_publisher(self, msg_type, topic, qos, event_callbacks=None):
+        return self.publishers.setdefault(topic, _DdsPublisher(topic))
+
+    def create_subscription(self, msg_type, topic, callback, qos, event_callbacks=None,
+                            raw=False):
+        self.subscriptions[topic] = callback
+        return ("dds", topic)
+
+
+@pytest.fixture
+def local():
+    """Local delivery for a process hosting the three controllers' nodes; wakes counted."""
+    wakes = []
+    topics._local = None
+    topics.enable_local_delivery(["outer_loop", "inner_loop", "plant"], lambda: wakes.append(1))
+    yield wakes
+    topics._local = None
+
+
+def test_only_raw_topics_of_hosted_publishers_are_delivered_in_process():
+    topics._local = None
+    try:
+        topics.enable_local_delivery(["plant", "recorder"])
+        delivered = topics.local_delivery_topics()
+        assert topics.EXO_JOINT_STATES in delivered and topics.CLOCK in delivered
+        assert topics.TORQUE_COMMAND not in delivered      # the inner loop runs elsewhere
+        assert topics.DIAGNOSTICS not in delivered         # not raw: typed readers, DDS
+        plant = _Node("plant")
+        reader = topics.create_graph_subscription(plant, None, topics.TORQUE_COMMAND,
+                                                  print, raw=True)
+        assert reader == ("dds", topics.TORQUE_COMMAND)
+    finally:
+        topics._local = None
+    assert topics.local_delivery_topics() == frozenset()
+
+
+def test_payloads_reach_in_process_readers_in_order_and_still_go_out_over_dds(local):
+    outer, inner, plant = _Node("outer_loop"), _Node("inner_loop"), _Node("plant")
+    got = []
+    # Readers before the publisher (the host creates the plant last).
+    r_inner = topics.create_graph_subscription(inner, None, topics.PATIENT_JOINT_STATES,
+                                               lambda d: got.append(("inner", d)), raw=True)
+    topics.create_graph_subscription(outer, None, topics.PATIENT_JOINT_STATES,
+                                     lambda d: got.append(("outer", d)), raw=True)
+    assert isinstance(r_inner, topics.LocalSubscription)
+    assert not inner.subscriptions and not outer.subscriptions  # no DDS reader in the process
+    assert r_inner.get_publisher_count() == 0
+    pub = topics.create_table_publisher(plant, None, topics.PATIENT_JOINT_STATES)
+    assert r_inner.get_publisher_count() == 1
+    assert pub.get_subscription_count() == 2  # what the start-up gates count
+    pub.publish(b"a")
+    pub.publish(b"b")
+    assert local == [1], "woken once, when the queue stopped being empty"
+    assert got == []  # nothing runs inside publish: the executor drains
+    assert topics.drain_local() == 4
+    assert got == [("inner", b"a"), ("outer", b"a"), ("inner", b"b"), ("outer", b"b")]
+    assert plant.publishers[topics.PATIENT_JOINT_STATES].sent == [b"a", b"b"]
+    with pytest.raises(TypeError, match="raw topic"):
+        pub.publish("not bytes")
+
+
+def test_what_a_reader_publishes_is_delivered_in_the_same_drain_without_a_wake(local):
+    inner, plant = _Node("inner_loop"), _Node("plant")
+    order = []
+    command = topics.create_table_publisher(inner, None, topics.TORQUE_COMMAND)
+
+    def on_state(data):
+        order.append(("state", data))
+        command.publish(b"cmd-" + data)
+
+    topics.create_graph_subscription(inner, None, topics.EXO_JOINT_STATES, on_state, raw=True)
+    topics.create_graph_subscription(plant, None, topics.TORQUE_COMMAND,
+                                     lambda d: order.append(("command", d)), raw=True)
+    state = topics.create_table_publisher(plant, None, topics.EXO_JOINT_STATES)
+    state.publish(b"0")
+    assert topics.drain_local() == 2
+    assert order == [("state", b"0"), ("command", b"cmd-0")]
+    assert local == [1]
+
+
+def test_a_drain_stops_at_its_budget_and_wakes_again(local):
+    inner, plant = _Node("inner_loop"), _Node("plant")
+    seen = []
+    state = topics.create_table_publisher(plant, None, topics.EXO_JOINT_STATES)
+
+    def on_state(data):  # an endless chain, as lock-step is: every answer starts the next step
+        seen.append(data)
+        state.publish(data + b"+")
+
+    topics.create_graph_subscription(inner, None, topics.EXO_JOINT_STATES, on_state, raw=True)
+    state.publish(b"s")
+    local.clear()
+    assert topics.drain_local(budget_s=0.0) == 1
+    assert local == [1], "left work queued: the executor is woken for the rest"
+    assert topics.drain_local(budget_s=0.0) == 1
+    assert seen == [b"s", b"s+"]
+
+
+def test_a_reader_that_raises_propagates_and_leaves_the_rest_queued(local):
+    inner, outer, plant = _Node("inner_loop"), _Node("outer_loop"), _Node("plant")
+    got = []
+
+    def broken(data):
+        raise ValueError("broken law")
+
+    topics.create_graph_subscription(inner, None, topics.PATIENT_JOINT_STATES, broken, raw=True)
+    topics.create_graph_subscription(outer, None, topics.PATIENT_JOINT_STATES, got.append,
+                                     raw=True)
+    pub = topics.create_table_publisher(plant, None, topics.PATIENT_JOINT_STATES)
+    pub.publish(b"x")
+    with pytest.raises(ValueError, match="broken law"):
+        topics.drain_local()
+    pub.publish(b"y")  # not draining any more: the queue takes new payloads and wakes
+    assert topics.drain_local(budget_s=0.0) == 1 and got == [b"x"]
+
+
+def test_a_reader_for_outside_publishers_is_a_dds_subscription(local):
+    recorder = _Node("recorder")
+    sub = topics.create_graph_subscription(recorder, None, topics.EXO_JOINT_STATES, print,
+                                           raw=True, local=False)
+    assert sub == ("dds", topics.EXO_JOINT_STATES)
+    assert topics.EXO_JOINT_STATES in recorder.subscriptions
+
+
+def test_a_wake_set_after_something_was_queued_is_called_at_once():
+    topics._local = None
+    try:
+        topics.enable_local_delivery(["plant", "inner_loop"])
+        inner, plant = _Node("inner_loop"), _Node("plant")
+        topics.create_graph_subscription(inner, None, topics.EXO_JOINT_STATES, print, raw=True)
+        topics.create_table_publisher(plant, None, topics.EXO_JOINT_STATES).publish(b"early")
+        wakes = []
+        topics.set_local_wake(lambda: wakes.append(1))
+        assert wakes == [1]
+    finally:
+        topics._local = None

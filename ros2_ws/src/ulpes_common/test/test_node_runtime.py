@@ -1,0 +1,54 @@
+"""node_runtime's raw /clock reader: a node on sim time loses rclpy's typed /clock reader, and a
+/clock published in the graph still sets its clock (own context, reserved domain, localhost)."""
+import time
+
+import pytest
+
+from ulpes_common import cdr_messages, node_runtime, topics, wire
+
+
+def test_clock_ns_reads_the_clock_and_refuses_other_bytes():
+    assert wire.clock_ns(cdr_messages.encode_clock(12_345_000_000_789)) == 12_345_000_000_789
+    with pytest.raises(wire.WireError):
+        wire.clock_ns(b"\x00\x01\x00\x00\x01")
+
+
+def test_a_node_on_sim_time_reads_clock_raw_and_its_clock_follows(ulpes_domain, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ulpes_domain.id)
+    sim = rclpy.create_node("on_sim_time", context=ctx,
+                            parameter_overrides=[Parameter("use_sim_time", value=True)])
+    wall = rclpy.create_node("on_wall_time", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(sim)
+    executor.add_node(wall)
+    try:
+        typed = sim._time_source._clock_sub
+        assert typed is not None and typed.topic_name == topics.CLOCK
+        assert node_runtime.read_clock_raw(sim) is True
+        assert node_runtime.read_clock_raw(wall) is False  # not on sim time: left alone
+        assert sim._time_source._clock_sub is None
+        readers = [s for s in sim.subscriptions if s.topic_name == topics.CLOCK]
+        assert len(readers) == 1 and readers[0] is not typed and readers[0].raw
+        pub = wall.create_publisher(Clock, topics.CLOCK, 10)
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the raw /clock reader did not match"
+            executor.spin_once(timeout_sec=0.05)
+        pub.publish(cdr_messages.encode_clock(7_000_000_123))
+        deadline = time.monotonic() + 10
+        while sim.get_clock().now().nanoseconds != 7_000_000_123:
+            assert time.monotonic() < deadline, "the sim clock did not follow /clock"
+            executor.spin_once(timeout_sec=0.05)
+        assert wall.get_clock().now().nanoseconds > 1_000_000_000_000_000_000  # wall time
+    finally:
+        executor.shutdown()
+        sim.destroy_node()
+        wall.destroy_node()
+        rclpy.shutdown(context=ctx)
