@@ -422,3 +422,31 @@ def test_wire_bytes_of_rclpy_publishers_are_ours(monkeypatch):
         assert_same_message(ours, msg, from_msg)  # extra = 0: the wire is exact
         assert from_ours == ours
         assert _canonical(received_a) == _canonical(msg) == _canonical(received_b)
+
+
+# ----- tf2_msgs/TFMessage ------------------------------------------------------------------------
+def test_tf_message_matches_rclpy():
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    rng = random.Random(1811)
+    for n in (0, 1, 4, 7):
+        frames = [(rng.choice(STRINGS), rng.choice(STRINGS)) for _ in range(n)]
+        encoder = cm.TFMessageEncoder(frames)
+        for ns in [*EDGE_STAMPS[:3], *(_stamp(rng) for _ in range(20))]:
+            values = [(tuple(_float(rng) for _ in range(3)), tuple(_float(rng) for _ in range(4)))
+                      for _ in range(n)]
+            msg = TFMessage()
+            for (parent, child), (t, q) in zip(frames, values, strict=True):
+                m = TransformStamped()
+                _set_stamp(m.header.stamp, ns)
+                m.header.frame_id, m.child_frame_id = parent, child
+                tr, rot = m.transform.translation, m.transform.rotation
+                tr.x, tr.y, tr.z = t
+                rot.x, rot.y, rot.z, rot.w = q
+                msg.transforms.append(m)
+            ours = encoder.encode(ns, values)
+            assert len(ours) == encoder.size
+            assert_same_message(ours, msg, serialize_message(msg))
+    with pytest.raises(ValueError, match="transforms for"):
+        cm.TFMessageEncoder([("a", "b")]).encode(0, [])

@@ -276,3 +276,38 @@ def encode_cycle_report(stamp_ns: int, cycle: int, start_time: float, duration: 
     """ulpes_msgs/msg/CycleReport, fields in message order (one cached encoder per definition)."""
     return _cycle_report_encoder(mean_assist_definition, frame_id).encode(
         stamp_ns, cycle, start_time, duration, mean_assist, next_duration)
+
+
+class TFMessageEncoder:
+    """tf2_msgs/msg/TFMessage with fixed frames: ``geometry_msgs/TransformStamped[] transforms``,
+    each ``std_msgs/Header header; string child_frame_id; geometry_msgs/Transform transform``
+    (translation x, y, z; rotation x, y, z, w). ``frames`` = ((parent, child), ...), in order;
+    every transform is stamped with the one ``stamp_ns`` of :meth:`encode`."""
+
+    __slots__ = ("frames", "size", "_pack", "_constants")
+
+    def __init__(self, frames: Sequence[tuple[str, str]]):
+        self.frames = tuple((str(p), str(c)) for p, c in frames)
+        layout = CdrLayout()
+        layout.u32_constant(len(self.frames))
+        for parent, child in self.frames:
+            layout.values("i")
+            layout.values("I")
+            layout.string_constant(parent)
+            layout.string_constant(child)
+            layout.values("d", 7)
+        compiled = layout.compile()
+        self.size, self._pack = compiled.size, compiled.pack
+        # encapsulation + count | per transform: its two frame strings (+ padding)
+        self._constants = layout.constants
+
+    def encode(self, stamp_ns: int, transforms: Sequence[tuple]) -> bytes:
+        """``transforms``: per frame, ((x, y, z), (qx, qy, qz, qw)), in the order of ``frames``."""
+        if len(transforms) != len(self.frames):
+            raise ValueError(f"{len(transforms)} transforms for {len(self.frames)} frames")
+        sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+        constants = self._constants
+        args = [constants[0]]
+        for k, (translation, rotation) in enumerate(transforms, start=1):
+            args += (sec, nanosec, constants[k], *translation, *rotation)
+        return self._pack(*args)

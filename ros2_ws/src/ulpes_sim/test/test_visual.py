@@ -144,3 +144,62 @@ def test_visualization_parameters_are_the_plant_nodes():
 
     assert all(s in NODE_PARAMS for s in VISUALIZATION_PARAMS)
     assert all(s.name.startswith("visualization.") for s in VISUALIZATION_PARAMS)
+
+
+def _marker_array_field_by_field(markers, stamp_ns):
+    """The reference: every field through CdrWriter, in the order of visualization_msgs/Marker."""
+    from ulpes_common.cdr import CdrWriter
+
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    w = CdrWriter()
+    w.u32(len(markers))
+    for m in markers:
+        w.time(sec, nsec)
+        w.string(m.frame_id)
+        w.string(m.ns)
+        w.i32(m.id)
+        w.i32(m.type)
+        w.i32(0)
+        w.f64s(*m.position, *m.orientation, *m.scale)
+        w.f32s(*m.color)
+        w.time(0, 0)
+        w.boolean(False)
+        w.u32(len(m.points))
+        if m.points:
+            w.f64_records([c for p in m.points for c in p])
+        w.u32(len(m.colors))
+        if m.colors:
+            w.f32s(*[c for rgba in m.colors for c in rgba])
+        w.string("")
+        w.time(0, 0)
+        w.string("")
+        w.string("")
+        w.octets(b"")
+        w.u32(0)
+        w.string(m.text)
+        w.string("")
+        w.string("")
+        w.octets(b"")
+        w.boolean(False)
+    return w.bytes()
+
+
+def test_marker_array_bytes_equal_a_field_by_field_writer_for_any_strings_and_lengths():
+    import random
+
+    rng = random.Random(7)
+    names = ["", "a", "ab", "abc", "world", "straps", "desired_endpoint", "x" * 70]
+    for _ in range(300):
+        markers = []
+        for i in range(rng.randrange(0, 5)):
+            m = visual.MarkerSpec(rng.choice(names), i, rng.choice((2, 3, 4, 5, 9)),
+                                  (rng.random(), 0.0, rng.random()),
+                                  (rng.random(), 0.5, 0.25, 1.0), frame_id=rng.choice(names))
+            m.position = (rng.random(), -rng.random(), 0.0)
+            m.points = [(rng.random(), rng.random(), 0.0) for _ in range(rng.randrange(0, 4))]
+            m.colors = [(1.0, 0.0, rng.random(), 1.0) for _ in range(rng.randrange(0, 3))]
+            m.text = rng.choice(names)
+            markers.append(m)
+        stamp = rng.randrange(0, 2**31 * 10**9)
+        assert (visual.encode_marker_array(markers, stamp)
+                == _marker_array_field_by_field(markers, stamp))

@@ -12,7 +12,8 @@
 
 The plant calls :meth:`PlantVisualization.after_step` once per step *after* it has published
 the new state (the controllers are already working on it); all but one step in
-``1 / (rate·Δ)`` return after one integer test. The messages are allocated once and refilled.
+``1 / (rate·Δ)`` return after one integer test. /tf and the markers are published as CDR bytes
+(``cdr_messages.TFMessageEncoder``, ``markers.encode_marker_array``).
 /tf and the markers are transient-local (depth 100) so a recorder that matches a little late
 still gets the first ones; a volatile subscriber (the ROS default) matches them as well.
 """
@@ -23,7 +24,7 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from ulpes_common import topics
+from ulpes_common import cdr_messages, topics
 from ulpes_common.paramspec import ParamSpec
 
 from . import visual
@@ -77,7 +78,11 @@ class PlantVisualization:
         self._pub_tf = _publisher(node, TFMessage, topics.TF)
         self._pub_markers = _publisher(node, MarkerArray, topics.VISUALIZATION_MARKERS)
 
-        self._tf = TFMessage(transforms=[TransformStamped() for _ in range(4)])
+        # /tf as exact CDR bytes (rclpy's conversion of the 4 transforms cost more than the rest
+        # of a visual frame's /tf); the frames are fixed, the angles change.
+        frames = (visual.arm_transforms("exo", (0.0, 0.0), self._exo_l[0])
+                  + visual.arm_transforms("patient", (0.0, 0.0), self._pat_l[0]))
+        self._tf_encoder = cdr_messages.TFMessageEncoder([(t.parent, t.child) for t in frames])
         V = visual
         self._cuffs = [V.MarkerSpec("straps", i, V.CYLINDER, (0.075, 0.075, 0.03)) for i in (0, 1)]
         self._links = V.MarkerSpec("straps", 2, V.LINE_LIST, (0.006, 0.0, 0.0))
@@ -106,10 +111,8 @@ class PlantVisualization:
         qe, qp = m.true_exo_position, m.true_patient_position
         moving = (visual.arm_transforms("exo", qe, self._exo_l[0])
                   + visual.arm_transforms("patient", qp, self._pat_l[0]))
-        for msg, t in zip(self._tf.transforms, moving, strict=True):
-            topics.ns_to_stamp(stamp_ns, msg.header.stamp)
-            _fill_transform(msg, t)
-        self._pub_tf.publish(self._tf)
+        self._pub_tf.publish(self._tf_encoder.encode(
+            stamp_ns, [(t.translation, t.rotation) for t in moving]))
         self._publish_markers(stamp_ns, qe, qp, record, reference)
 
     def _publish_markers(self, stamp_ns, qe, qp, record, reference) -> None:
