@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.task import Future
 
 from ulpes_common.paramspec import ParamSpec
 
@@ -166,12 +167,15 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
         executor = make_executor(kind)
         executor.add_node(node)
         try:
-            # spin_once in a loop, not spin(): rclpy 7.1.6's EventsExecutor.spin() stalls here
-            # (lock-step plant after two steps; in the one-process graph the plant's first
-            # steady-clock timer never ran). Not the QoS-event handlers: it stalls as before
-            # with them removed (topics.create_graph_*), so this loop stays.
+            # Not spin(): rclpy 7.1.6's EventsExecutor.spin() stalls here (lock-step plant
+            # after two steps; in the one-process graph the plant's first steady-clock timer
+            # never ran), with or without the QoS-event handlers. spin_until_future_complete
+            # with a timeout (as the one-process host) dispatches every event in C++ and
+            # returns at least every 0.1 s, so a signal or the context's end is seen; a
+            # spin_once per event cost a Python round trip per message.
+            never = Future()
             while node.context.ok() and stop["signal"] is None:
-                executor.spin_once(timeout_sec=0.1)
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
