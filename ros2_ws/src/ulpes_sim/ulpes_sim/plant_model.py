@@ -56,6 +56,8 @@ from .patient import CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, Capability
 from .urdf import arm_urdf, temporary_urdf
 
 _PI = math.pi
+# NamedTuple(...) runs a Python-level __new__; tuple.__new__(cls, values) builds the same object.
+_new_tuple = tuple.__new__
 _EXO_INERTIA = arm_model.table_inertias("exo")
 _PATIENT_INERTIA = arm_model.table_inertias("patient")
 
@@ -338,6 +340,10 @@ class StepRecord(NamedTuple):
 
 def _finite_pair(value, what: str) -> tuple[float, float]:
     """Two finite floats from a length-2 sequence, else InvalidCommand saying what is wrong."""
+    if type(value) is tuple and len(value) == 2:  # the per-step case, without conversions
+        a, b = value
+        if type(a) is float and type(b) is float and a - a == 0.0 and b - b == 0.0:
+            return value  # x − x is NaN for ±inf and NaN: both finite
     if isinstance(value, (str, bytes)):
         raise InvalidCommand(f"{what} must be 2 finite numbers, got a string {value!r}")
     try:
@@ -404,6 +410,8 @@ class Plant:
             raise
         self._qe, self._qp = self.initial_exo_position, self.initial_position
         self._ve = self._vp = (0.0, 0.0)
+        self._noisy = bool(cfg.noise_angle or cfg.noise_velocity)
+        self._n_qe = self._n_qp = self._n_ve = self._n_vp = (0.0, 0.0)
         self._draw_noise()
 
     # ----- construction -------------------------------------------------------------------
@@ -437,6 +445,13 @@ class Plant:
         m22 = f.inertia + f.mass * f.com * f.com
         self._exo_inertia = (u.inertia_about_joint() + m22 + f.mass * u.length * u.length, m22,
                              f.mass * u.length * f.com)
+        cfg = self.config
+        # Every constant of the step, unpacked there in one go.
+        self._step_constants = (*cfg.torque_limit, *cfg.strap_stiffness, *cfg.strap_damping,
+                                *cfg.patient_stiffness, *cfg.patient_damping, *self._armature,
+                                *self._exo_inertia, self._use_armature, cfg.gravity_in_plane)
+        self._tremor = cfg.tremor if cfg.tremor.active else None  # inactive: zeros, no call
+        self._joints = (0, 1)
 
     def _load_arm(self, name: str, arm: ArmParams, rgba: str | None, z_visual: float) -> int:
         c = self.client
@@ -475,6 +490,9 @@ class Plant:
     def _draw_noise(self) -> None:
         """Measurement noise of the current state, drawn once per state (so measure() is
         repeatable within a step and the stream does not depend on how often it is called)."""
+        self._measurement = self._endpoint = None
+        if not self._noisy:
+            return  # the zeros set at construction stay
         cfg = self.config
         a, v = cfg.noise_angle, cfg.noise_velocity
         u = self._noise_rng.uniform
@@ -485,12 +503,14 @@ class Plant:
         self._n_qp = (u(-a, a), u(-a, a)) if a and pat else z
         self._n_ve = (u(-v, v), u(-v, v)) if v and exo else z
         self._n_vp = (u(-v, v), u(-v, v)) if v and pat else z
-        self._measurement = None
 
     def endpoint(self) -> tuple[float, float]:
-        """P_p = FK of the true patient angles, m."""
-        l1, l2 = self.patient_arm.lengths
-        return fk_xy(self._qp[0], self._qp[1], l1, l2)
+        """P_p = FK of the true patient angles, m (computed once per state)."""
+        e = self._endpoint
+        if e is None:
+            l1, l2 = self.patient_arm.lengths
+            e = self._endpoint = fk_xy(self._qp[0], self._qp[1], l1, l2)
+        return e
 
     def measure(self) -> PlantMeasurement:
         """The current state: measured (noisy) and true values, and the patient endpoint."""
@@ -498,11 +518,11 @@ class Plant:
         if m is None:
             qe, ve, qp, vp = self._qe, self._ve, self._qp, self._vp
             nqe, nve, nqp, nvp = self._n_qe, self._n_ve, self._n_qp, self._n_vp
-            m = self._measurement = PlantMeasurement(
+            m = self._measurement = _new_tuple(PlantMeasurement, (
                 self._time, self._step_index,
                 (qe[0] + nqe[0], qe[1] + nqe[1]), (ve[0] + nve[0], ve[1] + nve[1]),
                 (qp[0] + nqp[0], qp[1] + nqp[1]), (vp[0] + nvp[0], vp[1] + nvp[1]),
-                qe, ve, qp, vp, self.endpoint())
+                qe, ve, qp, vp, self.endpoint()))
         return m
 
     def exo_effective_mass_matrix(self, theta=None) -> np.ndarray:
@@ -538,73 +558,71 @@ class Plant:
         if active:
             dp = _finite_pair(desired_position, "desired_position")
 
-        cfg = self.config
-        lim1, lim2 = cfg.torque_limit
+        (lim1, lim2, ks1, ks2, bs1, bs2, kp1, kp2, bp1, bp2, j1, j2, m11c, m22c, ac,
+         armature, gravity) = self._step_constants
         sat1, sat2 = c1 > lim1 or c1 < -lim1, c2 > lim2 or c2 < -lim2
         m1 = lim1 if c1 > lim1 else -lim1 if c1 < -lim1 else c1
         m2 = lim2 if c2 > lim2 else -lim2 if c2 < -lim2 else c2
+        if active:
+            dp0, dp1 = dp
+            dv0, dv1 = dv
 
         c = self.client
         exo, pat = self.exo_body, self.patient_body
-        ks1, ks2 = cfg.strap_stiffness
-        bs1, bs2 = cfg.strap_damping
-        kp1, kp2 = cfg.patient_stiffness
-        bp1, bp2 = cfg.patient_damping
-        j1, j2 = self._armature
-        armature = self._use_armature
-        schedule, tremor = cfg.capability, cfg.tremor
+        schedule = self.config.capability
+        tremor = self._tremor
+        cos, sin = math.cos, math.sin
         set_torques, step, get_states = (p.setJointMotorControlArray, p.stepSimulation,
                                          p.getJointStates)
-        m11c, m22c, ac = self._exo_inertia
-        gravity = self.config.gravity_in_plane
-        exo_arm, cos, sin = self.exo_arm, math.cos, math.sin
-        torque_mode, joints = p.TORQUE_CONTROL, [0, 1]
+        torque_mode, joints = p.TORQUE_CONTROL, self._joints
         speed_limit = self._speed_limit
 
         t0, dts = self._time, self._dt_sub
         start = (self._qe, self._ve, self._qp, self._vp)
-        qe, ve, qp, vp = start
+        (qe0, qe1), (ve0, ve1), (qp0, qp1), (vp0, vp1) = start
+        r1 = r2 = 0.0
         record = None
         for k in range(self._substeps):
             t = t0 + k * dts
             # Strap (2.3): +τ_s on the patient, −τ_s on the exoskeleton.
-            s1 = ks1 * (qe[0] - qp[0]) + bs1 * (ve[0] - vp[0])
-            s2 = ks2 * (qe[1] - qp[1]) + bs2 * (ve[1] - vp[1])
+            s1 = ks1 * (qe0 - qp0) + bs1 * (ve0 - vp0)
+            s2 = ks2 * (qe1 - qp1) + bs2 * (ve1 - vp1)
             km = schedule(t)
             if active:  # muscle (3.3)
-                p1 = km * (kp1 * (dp[0] - qp[0]) + bp1 * (dv[0] - vp[0]))
-                p2 = km * (kp2 * (dp[1] - qp[1]) + bp2 * (dv[1] - vp[1]))
+                p1 = km * (kp1 * (dp0 - qp0) + bp1 * (dv0 - vp0))
+                p2 = km * (kp2 * (dp1 - qp1) + bp2 * (dv1 - vp1))
             else:
                 p1 = p2 = 0.0
-            r1, r2 = tremor(t)
+            if tremor is not None:
+                r1, r2 = tremor(t)
             if k == 0:
-                record = StepRecord(t0, self._step_index, (m1, m2), (sat1, sat2), (s1, s2),
-                                    (p1, p2), (r1, r2), km, self.endpoint(), given)
+                record = _new_tuple(StepRecord, (t0, self._step_index, (m1, m2), (sat1, sat2),
+                                                 (s1, s2), (p1, p2), (r1, r2), km,
+                                                 self.endpoint(), given))
             e1, e2 = m1 - s1, m2 - s2
             if armature:
                 # (M + J_r)θ̈ = τ − h  ⇒ apply τ − J_r θ̈, which pybullet turns into that θ̈.
                 # M and h = Cθ̇ + G of arm_model, inlined (Eq. 2.2).
-                cos2, sin2 = cos(qe[1]), sin(qe[1])
+                cos2, sin2 = cos(qe1), sin(qe1)
                 a12 = m22c + ac * cos2
                 a11 = m11c + 2.0 * ac * cos2 + j1
                 a22 = m22c + j2
-                w1, w2 = ve[0], ve[1]
-                h1 = -ac * sin2 * (2.0 * w1 * w2 + w2 * w2)
-                h2 = ac * sin2 * w1 * w1
+                h1 = -ac * sin2 * (2.0 * ve0 * ve1 + ve1 * ve1)
+                h2 = ac * sin2 * ve0 * ve0
                 if gravity:
-                    g1, g2 = arm_model.gravity_vector(exo_arm, qe, gravity)
+                    g1, g2 = arm_model.gravity_vector(self.exo_arm, (qe0, qe1), gravity)
                     h1 += g1
                     h2 += g2
                 b1, b2 = e1 - h1, e2 - h2
                 det = a11 * a22 - a12 * a12
                 e1 -= j1 * (a22 * b1 - a12 * b2) / det
                 e2 -= j2 * (a11 * b2 - a12 * b1) / det
-            set_torques(exo, joints, torque_mode, forces=[e1, e2], physicsClientId=c)
-            set_torques(pat, joints, torque_mode, forces=[p1 + s1 + r1, p2 + s2 + r2],
+            set_torques(exo, joints, torque_mode, forces=(e1, e2), physicsClientId=c)
+            set_torques(pat, joints, torque_mode, forces=(p1 + s1 + r1, p2 + s2 + r2),
                         physicsClientId=c)
-            step(physicsClientId=c)
-            (qe0, ve0, _, _), (qe1, ve1, _, _) = get_states(exo, joints, physicsClientId=c)
-            (qp0, vp0, _, _), (qp1, vp1, _, _) = get_states(pat, joints, physicsClientId=c)
+            step(c)  # positional client id: no keyword dict per call
+            (qe0, ve0, _, _), (qe1, ve1, _, _) = get_states(exo, joints, c)
+            (qp0, vp0, _, _), (qp1, vp1, _, _) = get_states(pat, joints, c)
             # Divergence guard. A sum, not max(): NaN propagates through + but max() drops it,
             # and `not x < limit` is True for NaN. Positions stay finite while speeds are bounded.
             if not abs(ve0) + abs(ve1) + abs(vp0) + abs(vp1) < speed_limit:
@@ -614,9 +632,8 @@ class Plant:
                     f"patient θ {qp0, qp1}, θ̇ {vp0, vp1}; limit physics.max_joint_speed = "
                     f"{speed_limit:g} rad/s on the summed speeds); restored the state of "
                     f"t = {t0:g} s")
-            qe, ve, qp, vp = (qe0, qe1), (ve0, ve1), (qp0, qp1), (vp0, vp1)
 
-        self._qe, self._ve, self._qp, self._vp = qe, ve, qp, vp
+        self._qe, self._ve, self._qp, self._vp = (qe0, qe1), (ve0, ve1), (qp0, qp1), (vp0, vp1)
         self._saturation[0] += sat1
         self._saturation[1] += sat2
         self._step_index += 1
