@@ -37,17 +37,16 @@ def time_plant(params, steps: int) -> float:
 
 
 def time_bare_pybullet(steps: int) -> float:
-    """The floor: what one substep costs in pybullet calls alone (both arms, no plant logic)."""
+    """The floor: what one substep costs in pybullet calls alone (both arms, no plant logic):
+    the plant's body holds both arms, so one command, one step and one read."""
     with Plant() as plant:
-        c, exo, pat = plant.client, plant.exo_body, plant.patient_body
-        joints, mode = [0, 1], p.TORQUE_CONTROL
+        c, body = plant.client, plant.body
+        joints, mode = [*plant.exo_joints, *plant.patient_joints], p.TORQUE_CONTROL
         t0 = time.perf_counter()
         for _ in range(steps):
-            p.setJointMotorControlArray(exo, joints, mode, forces=[0.1, 0.1], physicsClientId=c)
-            p.setJointMotorControlArray(pat, joints, mode, forces=[0.1, 0.1], physicsClientId=c)
+            p.setJointMotorControlArray(body, joints, mode, forces=[0.1] * 4, physicsClientId=c)
             p.stepSimulation(physicsClientId=c)
-            p.getJointStates(exo, joints, physicsClientId=c)
-            p.getJointStates(pat, joints, physicsClientId=c)
+            p.getJointStates(body, joints, physicsClientId=c)
         return (time.perf_counter() - t0) / steps * 1e6
 
 

@@ -105,11 +105,6 @@ class InnerLoopOutput:
     violation_count: tuple  # steps with funnel_violation since the last reset, per joint
 
 
-def _pair(values: Sequence[float]) -> tuple[float, float]:
-    """Two plain floats from a list, tuple, numpy array or array.array (numpy scalars are slow)."""
-    return float(values[0]), float(values[1])
-
-
 def _finite(values: tuple) -> tuple:
     return tuple(v if math.isfinite(v) else 0.0 for v in values)
 
@@ -134,6 +129,9 @@ class InnerLoopController:
         self.auxiliary = AuxiliarySystem(values["auxiliary.phi"], values["model.torque_limit"],
                                          values["auxiliary.substeps"])
         self._torque_limit = tuple(values["model.torque_limit"])
+        # tau_v(q) for the auxiliary substeps, or None: the law ignores q (bound once, not per step)
+        self._torque_of_auxiliary = (self.law.torque_given_auxiliary if self.law.USES_AUXILIARY
+                                     else None)
         self.reset()
 
     def reset(self) -> None:
@@ -169,28 +167,35 @@ class InnerLoopController:
         """One control step at sim time ``time`` (s). ``exo_applied_torque`` is tau_m as the plant
         applied it over the last step (for the TDE); ``assist_torque_desired`` is tau_da (3.4)."""
         time = float(time)
-        if self._last_time is not None:
-            if time == self._last_time:
+        last_time = self._last_time
+        if last_time is not None:
+            if time == last_time:
                 return self._last
-            if time < self._last_time:
+            if time < last_time:
                 self.reset()
-        measured = (_pair(exo_position), _pair(exo_velocity), _pair(patient_position),
-                    _pair(patient_velocity), _pair(exo_applied_torque),
-                    _pair(assist_torque_desired))
-        if not math.isfinite(sum(sum(m) for m in measured)):
+                last_time = None
+        # Plain floats from lists, tuples, numpy or array.array (numpy scalars are slow).
+        measured = ((float(exo_position[0]), float(exo_position[1])),
+                    (float(exo_velocity[0]), float(exo_velocity[1])),
+                    (float(patient_position[0]), float(patient_position[1])),
+                    (float(patient_velocity[0]), float(patient_velocity[1])),
+                    (float(exo_applied_torque[0]), float(exo_applied_torque[1])),
+                    (float(assist_torque_desired[0]), float(assist_torque_desired[1])))
+        # One sum: NaN or inf anywhere makes it non-finite (an overflow of finite values only
+        # costs a repair that changes nothing).
+        if not math.isfinite(sum(map(sum, measured))):
             measured = self._repair(measured)
         self._last_measured = measured
         theta_e, omega_e, theta_p, omega_p, tau_applied, tau_da = measured
 
-        if self._last_time is None:
+        law = self.law
+        if last_time is None:
             dt = 0.0
         else:
-            dt = time - self._last_time
+            dt = time - last_time
             last = self._last
-            self.auxiliary.advance(
-                dt, last.torque_unsaturated, last.torque_saturated,
-                self.law.torque_given_auxiliary if self.law.USES_AUXILIARY else None,
-                self._predicted_error_acceleration)
+            self.auxiliary.advance(dt, last.torque_unsaturated, last.torque_saturated,
+                                   self._torque_of_auxiliary, self._predicted_error_acceleration)
         ref_pos, ref_vel, ref_acc = self.admittance.update(theta_p, omega_p, tau_da, dt)
         lumped = self.tde.update(time, omega_e, tau_applied)
         ctx = self.context
@@ -198,25 +203,24 @@ class InnerLoopController:
         upper, upper_rate = ctx.funnel_upper.value_and_rate(time)
         g, g_rate = ctx.shifting.value_and_rate(time)
         q = self.auxiliary.state
-        law_out = self.law.update(LawInputs(
+        law_out = law.update(LawInputs(
             time, dt, theta_e, omega_e, ref_pos, ref_vel, ref_acc, lumped, q,
             lower, upper, lower_rate, upper_rate, g, g_rate))
         tau_c = law_out.torque
-        limits = self._torque_limit
-        tau_m = (saturate(tau_c[0], limits[0]), saturate(tau_c[1], limits[1]))
+        limit1, limit2 = self._torque_limit
+        tau_m = (saturate(tau_c[0], limit1), saturate(tau_c[1], limit2))
         violation = law_out.funnel_violation
-        self.violation_count = (self.violation_count[0] + bool(violation[0]),
-                                self.violation_count[1] + bool(violation[1]))
+        count = self.violation_count
+        self.violation_count = count = (count[0] + bool(violation[0]),
+                                        count[1] + bool(violation[1]))
         error = (theta_e[0] - ref_pos[0], theta_e[1] - ref_pos[1])
         zeta = law_out.adaptive_estimate
-        if not math.isfinite(sum(ref_pos) + sum(ref_vel) + sum(ref_acc) + sum(error)
-                             + sum(lumped) + sum(zeta)):
+        if not math.isfinite(sum(map(sum, (ref_pos, ref_vel, ref_acc, error, lumped, zeta)))):
             # only on float overflow of absurd inputs; the torques are finite (law output)
             ref_pos, ref_vel, ref_acc = _finite(ref_pos), _finite(ref_vel), _finite(ref_acc)
             error, lumped, zeta = _finite(error), _finite(lumped), _finite(zeta)
         out = InnerLoopOutput(self.law_name, ref_pos, ref_vel, ref_acc, error, lower, upper, g,
-                              q, lumped, zeta, tau_c, tau_m, tuple(violation),
-                              self.violation_count)
+                              q, lumped, zeta, tau_c, tau_m, tuple(violation), count)
         # ULM prediction of e'' over the next interval, for the auxiliary substeps
         alpha = ctx.alpha
         self._predicted_error_acceleration = (lumped[0] + alpha * tau_m[0] - ref_acc[0],

@@ -156,7 +156,8 @@ def test_exo_mass_matrix_matches_closed_form_over_poses(plants):
         m_pb = plant.exo_effective_mass_matrix(q)
         m_cf = np.array(arm_model.mass_matrix(plant.exo_arm, q))
         worst = max(worst, np.abs(m_pb - m_cf).max())
-        raw = np.array(p.calculateMassMatrix(plant.exo_body, list(q), physicsClientId=plant.client))
+        raw = np.array(p.calculateMassMatrix(plant.body, [*q, 0.0, 0.0],
+                                             physicsClientId=plant.client))[:2, :2]
         np.testing.assert_allclose(m_pb - raw, np.diag(plant.exo_arm.armature), atol=1e-15)
         np.testing.assert_allclose(plant.patient_mass_matrix(q),
                                    arm_model.mass_matrix(plant.patient_arm, q), atol=1e-13)
@@ -335,9 +336,9 @@ def test_exo_offset_starts_the_exo_off_the_patient_and_the_straps_pull(plants):
                                atol=1e-15)
     np.testing.assert_allclose(m.true_exo_position, plant.initial_exo_position, atol=0)
     # pybullet's own joint state is the offset pose too (not just the cached tuple)
-    for j in (0, 1):
-        assert p.getJointState(plant.exo_body, j, physicsClientId=plant.client)[0] == \
-            pytest.approx(plant.initial_exo_position[j], abs=1e-15)
+    for j, q in zip(plant.exo_joints, plant.initial_exo_position, strict=True):
+        assert p.getJointState(plant.body, j, physicsClientId=plant.client)[0] == \
+            pytest.approx(q, abs=1e-15)
     assert m.true_exo_velocity == (0.0, 0.0) == m.true_patient_velocity
     # t = 0: strap torque K_s·(θ_e − θ_p) (at rest), pulling the patient towards the exo
     rec = plant.apply_and_step((0.0, 0.0))
@@ -371,14 +372,15 @@ def test_endpoint_is_fk_of_patient_and_matches_pybullet_link_state(plants):
             m = plant.measure()
             np.testing.assert_allclose(m.endpoint, forward_kinematics(m.true_patient_position,
                                                                       0.30, 0.28), atol=1e-15)
-            pos, orn = p.getLinkState(plant.patient_body, 1, computeForwardKinematics=True,
+            forearm = plant.patient_joints[1]  # pybullet's link index = its joint's
+            pos, orn = p.getLinkState(plant.body, forearm, computeForwardKinematics=True,
                                       physicsClientId=plant.client)[4:6]
             rot = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
             tip = np.array(pos) + rot @ [0.28, 0.0, 0.0]
             # getLinkState reports single-precision floats: agreement to ~1e-8 m is exact.
             np.testing.assert_allclose(m.endpoint, tip[:2], rtol=0, atol=1e-7)
             assert tip[2] == pytest.approx(0.0, abs=1e-7)  # stays in the plane
-            elbow = p.getLinkState(plant.patient_body, 1, computeForwardKinematics=True,
+            elbow = p.getLinkState(plant.body, forearm, computeForwardKinematics=True,
                                    physicsClientId=plant.client)[4]
             t1 = m.true_patient_position[0]
             np.testing.assert_allclose(elbow[:2], (0.3 * math.cos(t1), 0.3 * math.sin(t1)),
@@ -459,8 +461,8 @@ def test_divergence_guard_restores_state_and_raises():
                 plant.apply_and_step(None, (0.0, 0.1))
         after = plant.measure()
         assert after == before
-        state = [s[:2] for b in (plant.exo_body, plant.patient_body)
-                 for s in p.getJointStates(b, [0, 1], physicsClientId=plant.client)]
+        joints = [*plant.exo_joints, *plant.patient_joints]
+        state = [s[:2] for s in p.getJointStates(plant.body, joints, physicsClientId=plant.client)]
         assert np.allclose(state, [(after.true_exo_position[0], after.true_exo_velocity[0]),
                                    (after.true_exo_position[1], after.true_exo_velocity[1]),
                                    (after.true_patient_position[0],

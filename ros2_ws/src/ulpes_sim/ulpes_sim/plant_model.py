@@ -53,7 +53,7 @@ from ulpes_common.paramspec import ParameterError, ParamSpec, require, validate
 from . import arm_model
 from .arm_model import ArmParams
 from .patient import CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, CapabilitySchedule, Tremor
-from .urdf import arm_urdf, temporary_urdf
+from .urdf import arms_urdf, temporary_urdf
 
 _PI = math.pi
 # NamedTuple(...) runs a Python-level __new__; tuple.__new__(cls, values) builds the same object.
@@ -425,14 +425,15 @@ class Plant:
             p.setGravity(0.0, 0.0, -self.config.params["physics.gravity"], physicsClientId=c)
         p.setPhysicsEngineParameter(fixedTimeStep=self._dt_sub, numSubSteps=0,
                                     deterministicOverlappingPairs=1, physicsClientId=c)
-        self.exo_body = self._load_arm("exo", self.exo_arm, "0.2 0.4 0.9 0.8" if gui else None,
-                                       0.02)
-        self.patient_body = self._load_arm("patient", self.patient_arm,
-                                           "0.9 0.6 0.4 0.8" if gui else None, -0.02)
-        for body, q0 in ((self.exo_body, self.initial_exo_position),
-                         (self.patient_body, self.initial_position)):
-            for j in (0, 1):
-                p.resetJointState(body, j, q0[j], 0.0, physicsClientId=c)
+        #: Both arms are one pybullet body (urdf.arms_urdf: the same motion, half the calls);
+        #: ``exo_joints`` and ``patient_joints`` are their joint indices in it.
+        self.body = self._load_arms(gui)
+        self.exo_body = self.patient_body = self.body
+        self.exo_joints, self.patient_joints = (0, 1), (2, 3)
+        self._joints = self.exo_joints + self.patient_joints
+        for j, q in zip(self._joints, self.initial_exo_position + self.initial_position,
+                        strict=True):
+            p.resetJointState(self.body, j, q, 0.0, physicsClientId=c)
         if gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
             p.resetDebugVisualizerCamera(1.0, 0.0, -89.0, (0.3, 0.0, 0.0), physicsClientId=c)
@@ -451,18 +452,23 @@ class Plant:
                                 *cfg.patient_stiffness, *cfg.patient_damping, *self._armature,
                                 *self._exo_inertia, self._use_armature, cfg.gravity_in_plane)
         self._tremor = cfg.tremor if cfg.tremor.active else None  # inactive: zeros, no call
-        self._joints = (0, 1)
 
-    def _load_arm(self, name: str, arm: ArmParams, rgba: str | None, z_visual: float) -> int:
+    def _load_arms(self, gui: bool) -> int:
+        """The exoskeleton (joints 0, 1) and the patient (joints 2, 3) as one fixed-base body."""
         c = self.client
-        with temporary_urdf(arm_urdf(name, arm, rgba, z_visual)) as path:
+        arms = (("exo", self.exo_arm, "0.2 0.4 0.9 0.8" if gui else None, 0.02),
+                ("patient", self.patient_arm, "0.9 0.6 0.4 0.8" if gui else None, -0.02))
+        with temporary_urdf(arms_urdf("ulpes", arms)) as path:
             body = p.loadURDF(path, useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
                               physicsClientId=c)
-        for link in (-1, 0, 1):
+        names = [p.getJointInfo(body, j, physicsClientId=c)[1].decode() for j in range(4)]
+        if names != ["exo_shoulder", "exo_elbow", "patient_shoulder", "patient_elbow"]:
+            raise RuntimeError(f"pybullet numbered the arms' joints unexpectedly: {names}")
+        for link in (-1, 0, 1, 2, 3):
             p.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                              maxJointVelocity=10.0 * self._speed_limit, physicsClientId=c)
         # Velocity motors are on by default; with force 0 they are off, TORQUE_CONTROL rules.
-        p.setJointMotorControlArray(body, [0, 1], p.VELOCITY_CONTROL, forces=[0.0, 0.0],
+        p.setJointMotorControlArray(body, [0, 1, 2, 3], p.VELOCITY_CONTROL, forces=[0.0] * 4,
                                     physicsClientId=c)
         return body
 
@@ -529,15 +535,19 @@ class Plant:
         """M_e(θ) + diag(J_r), 2×2 kg·m²: pybullet's ``calculateMassMatrix`` of the exo links plus
         the reflected actuator inertia, at ``theta`` (default: the current true θ_e)."""
         q = self._qe if theta is None else theta
-        m = np.array(p.calculateMassMatrix(self.exo_body, [float(q[0]), float(q[1])],
-                                           physicsClientId=self.client))
-        return m + np.diag(self._armature)
+        return self._mass_matrix(q, self._qp)[:2, :2] + np.diag(self._armature)
 
     def patient_mass_matrix(self, theta=None) -> np.ndarray:
         """M_p(θ), 2×2 kg·m², from pybullet (default: the current true θ_p)."""
         q = self._qp if theta is None else theta
-        return np.array(p.calculateMassMatrix(self.patient_body, [float(q[0]), float(q[1])],
-                                              physicsClientId=self.client))
+        return self._mass_matrix(self._qe, q)[2:, 2:]
+
+    def _mass_matrix(self, exo_theta, patient_theta) -> np.ndarray:
+        """pybullet's 4×4 joint-space inertia of the body (block diagonal: the arms are not
+        coupled through the fixed base)."""
+        q = [float(exo_theta[0]), float(exo_theta[1]),
+             float(patient_theta[0]), float(patient_theta[1])]
+        return np.array(p.calculateMassMatrix(self.body, q, physicsClientId=self.client))
 
     # ----- the step -----------------------------------------------------------------------
     def apply_and_step(self, motor_command=None, desired_position=None,
@@ -567,8 +577,7 @@ class Plant:
             dp0, dp1 = dp
             dv0, dv1 = dv
 
-        c = self.client
-        exo, pat = self.exo_body, self.patient_body
+        c, body = self.client, self.body
         schedule = self.config.capability
         tremor = self._tremor
         cos, sin = math.cos, math.sin
@@ -617,12 +626,11 @@ class Plant:
                 det = a11 * a22 - a12 * a12
                 e1 -= j1 * (a22 * b1 - a12 * b2) / det
                 e2 -= j2 * (a11 * b2 - a12 * b1) / det
-            set_torques(exo, joints, torque_mode, forces=(e1, e2), physicsClientId=c)
-            set_torques(pat, joints, torque_mode, forces=(p1 + s1 + r1, p2 + s2 + r2),
+            set_torques(body, joints, torque_mode, forces=(e1, e2, p1 + s1 + r1, p2 + s2 + r2),
                         physicsClientId=c)
             step(c)  # positional client id: no keyword dict per call
-            (qe0, ve0, _, _), (qe1, ve1, _, _) = get_states(exo, joints, c)
-            (qp0, vp0, _, _), (qp1, vp1, _, _) = get_states(pat, joints, c)
+            (qe0, ve0, _, _), (qe1, ve1, _, _), (qp0, vp0, _, _), (qp1, vp1, _, _) = \
+                get_states(body, joints, c)
             # Divergence guard. A sum, not max(): NaN propagates through + but max() drops it,
             # and `not x < limit` is True for NaN. Positions stay finite while speeds are bounded.
             if not abs(ve0) + abs(ve1) + abs(vp0) + abs(vp1) < speed_limit:
@@ -643,9 +651,8 @@ class Plant:
 
     def _restore(self, state) -> None:
         qe, ve, qp, vp = state
-        for body, q, v in ((self.exo_body, qe, ve), (self.patient_body, qp, vp)):
-            for j in (0, 1):
-                p.resetJointState(body, j, q[j], v[j], physicsClientId=self.client)
+        for j, q, v in zip(self._joints, qe + qp, ve + vp, strict=True):
+            p.resetJointState(self.body, j, q, v, physicsClientId=self.client)
 
     # ----- lifetime -----------------------------------------------------------------------
     def close(self) -> None:

@@ -45,22 +45,43 @@ def _link(name: str, link: LinkParams, rgba: str | None, z_visual: float) -> str
         f'  </link>\n')
 
 
-def arm_urdf(name: str, arm: ArmParams, rgba: str | None = None, z_visual: float = 0.0) -> str:
-    """URDF text of the arm. ``rgba`` ("r g b a") adds visual boxes, lifted ``z_visual`` m so two
-    overlapping arms can be told apart in the GUI; None gives a physics-only model."""
+def _chain(prefix: str, arm: ArmParams, rgba: str | None, z_visual: float) -> str:
+    """Links and joints of one arm hanging from ``base``, names prefixed by ``prefix``."""
+    return (
+        _link(f"{prefix}upper_arm", arm.upper, rgba, z_visual)
+        + _link(f"{prefix}forearm", arm.fore, rgba, z_visual)
+        + f'  <joint name="{prefix}shoulder" type="continuous"><parent link="base"/>'
+          f'<child link="{prefix}upper_arm"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/></joint>\n'
+        + f'  <joint name="{prefix}elbow" type="continuous"><parent link="{prefix}upper_arm"/>'
+          f'<child link="{prefix}forearm"/><origin xyz="{_g(arm.upper.length)} 0 0"/>'
+          '<axis xyz="0 0 1"/></joint>\n')
+
+
+def _robot(name: str, chains: str) -> str:
     return (
         f'<?xml version="1.0"?>\n<robot name="{name}">\n'
         # A massless fixed base: with useFixedBase its inertia is never used.
         '  <link name="base"><inertial><mass value="0"/>'
         '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>\n'
-        + _link("upper_arm", arm.upper, rgba, z_visual)
-        + _link("forearm", arm.fore, rgba, z_visual)
-        + '  <joint name="shoulder" type="continuous"><parent link="base"/>'
-          '<child link="upper_arm"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/></joint>\n'
-        + '  <joint name="elbow" type="continuous"><parent link="upper_arm"/>'
-          f'<child link="forearm"/><origin xyz="{_g(arm.upper.length)} 0 0"/>'
-          '<axis xyz="0 0 1"/></joint>\n'
-        '</robot>\n')
+        + chains + '</robot>\n')
+
+
+def arm_urdf(name: str, arm: ArmParams, rgba: str | None = None, z_visual: float = 0.0) -> str:
+    """URDF text of the arm. ``rgba`` ("r g b a") adds visual boxes, lifted ``z_visual`` m so two
+    overlapping arms can be told apart in the GUI; None gives a physics-only model."""
+    return _robot(name, _chain("", arm, rgba, z_visual))
+
+
+def arms_urdf(name: str, arms) -> str:
+    """URDF text of several arms on one fixed base: ``arms`` is a sequence of (prefix, ArmParams,
+    rgba, z_visual), each arm's links and joints named ``<prefix>_upper_arm``,
+    ``<prefix>_shoulder``, .... pybullet numbers the joints in this order, two per arm.
+
+    With a fixed base the arms do not interact (the base takes every reaction), so one body of
+    several arms moves exactly, bit for bit, as the arms loaded one by one; it is cheaper to step,
+    command and read (one call per substep instead of one per arm)."""
+    return _robot(name, "".join(_chain(f"{prefix}_", arm, rgba, z)
+                                for prefix, arm, rgba, z in arms))
 
 
 @contextmanager
