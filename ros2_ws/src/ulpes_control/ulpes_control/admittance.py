@@ -37,13 +37,17 @@ ADMITTANCE_PARAMS: tuple[ParamSpec, ...] = (
 
 
 class AdmittanceFilter:
-    """(3.5)-(3.6) per joint with exact first-order-hold discretisation (module docstring)."""
+    """(3.5)-(3.6) per joint [shoulder, elbow] with exact first-order-hold discretisation (module
+    docstring). Two joints: the per-step update is written out for them (plain floats, ~3x
+    faster than a loop over joints)."""
 
     def __init__(self, stiffness: Sequence[float], damping: Sequence[float]):
         self.stiffness = tuple(float(v) for v in stiffness)
         self.damping = tuple(float(v) for v in damping)
         if len(self.stiffness) != len(self.damping):
             raise ValueError("stiffness and damping need one value per joint")
+        if len(self.stiffness) != 2:
+            raise ValueError(f"two joints [shoulder, elbow], got {len(self.stiffness)}")
         self._coeff_dt = None
         self.reset()
 
@@ -54,7 +58,8 @@ class AdmittanceFilter:
         self._last_torque = None           # u_{k-1}
         self._last_patient_velocity = None
 
-    def _coefficients(self, dt: float) -> list[tuple[float, float, float]]:
+    def _coefficients(self, dt: float) -> tuple[float, ...]:
+        """(a, b0, b1) of joint 0, then of joint 1, for step dt."""
         if dt != self._coeff_dt:  # recompute only when the step changes
             self._coeff_dt = dt
             coeffs = []
@@ -62,35 +67,36 @@ class AdmittanceFilter:
                 tc = b / k
                 a = math.exp(-dt / tc)
                 ratio = (tc / dt) * (1.0 - a)   # in (0, 1) for any dt > 0
-                coeffs.append((a, (1.0 - ratio) / k, (ratio - a) / k))
-            self._coeffs = coeffs
+                coeffs += (a, (1.0 - ratio) / k, (ratio - a) / k)
+            self._coeffs = tuple(coeffs)
         return self._coeffs
 
     def update(self, patient_position: Sequence[float], patient_velocity: Sequence[float],
                assist_torque_desired: Sequence[float], dt: float
-               ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+               ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         """Advance by dt (time since the previous sample; ignored on the first) and return
         (theta_r, theta_r', theta_r'') per joint."""
-        u = assist_torque_desired
+        u = tuple(assist_torque_desired)
+        u0, u1 = u
+        v0, v1 = patient_velocity
+        x0, x1 = self.offset
         if self._last_torque is None or dt <= 0.0:
             # first sample (or no time passed): state unchanged, no difference quotients
-            u_prev, v_prev, inv_dt, coeffs = u, patient_velocity, 0.0, None
+            up0, up1, vp0, vp1, inv_dt = u0, u1, v0, v1, 0.0
         else:
-            u_prev, v_prev = self._last_torque, self._last_patient_velocity
-            inv_dt, coeffs = 1.0 / dt, self._coefficients(dt)
-        offsets, pos, vel, acc = [], [], [], []
-        for j, (k, b) in enumerate(zip(self.stiffness, self.damping, strict=True)):
-            x = self.offset[j]
-            if coeffs is not None:
-                a, b0, b1 = coeffs[j]
-                x = a * x + b0 * u[j] + b1 * u_prev[j]
-            x_dot = (u[j] - k * x) / b
-            x_ddot = ((u[j] - u_prev[j]) * inv_dt - k * x_dot) / b
-            offsets.append(x)
-            pos.append(patient_position[j] + x)
-            vel.append(patient_velocity[j] + x_dot)
-            acc.append((patient_velocity[j] - v_prev[j]) * inv_dt + x_ddot)
-        self.offset = tuple(offsets)
-        self._last_torque = tuple(u)
-        self._last_patient_velocity = tuple(patient_velocity)
-        return tuple(pos), tuple(vel), tuple(acc)
+            (up0, up1), (vp0, vp1) = self._last_torque, self._last_patient_velocity
+            inv_dt = 1.0 / dt
+            a0, b00, b10, a1, b01, b11 = self._coefficients(dt)
+            x0 = a0 * x0 + b00 * u0 + b10 * up0
+            x1 = a1 * x1 + b01 * u1 + b11 * up1
+        (k0, k1), (b0, b1) = self.stiffness, self.damping
+        x0_dot = (u0 - k0 * x0) / b0
+        x1_dot = (u1 - k1 * x1) / b1
+        x0_ddot = ((u0 - up0) * inv_dt - k0 * x0_dot) / b0
+        x1_ddot = ((u1 - up1) * inv_dt - k1 * x1_dot) / b1
+        self.offset = (x0, x1)
+        self._last_torque = u
+        self._last_patient_velocity = (v0, v1)
+        return ((patient_position[0] + x0, patient_position[1] + x1),
+                (v0 + x0_dot, v1 + x1_dot),
+                ((v0 - vp0) * inv_dt + x0_ddot, (v1 - vp1) * inv_dt + x1_ddot))

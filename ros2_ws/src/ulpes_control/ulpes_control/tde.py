@@ -99,8 +99,12 @@ class TimeDelayEstimator:
         t1, v1, tau1 = history[1]
         inv_dt = 1.0 / (t1 - t0)
         alpha = self.alpha
-        self._estimate = tuple([(b - a) * inv_dt - alpha * tau
-                                for a, b, tau in zip(v0, v1, tau1, strict=True)])
+        if self.joints == 2:  # written out: the per-step case
+            self._estimate = ((v1[0] - v0[0]) * inv_dt - alpha * tau1[0],
+                              (v1[1] - v0[1]) * inv_dt - alpha * tau1[1])
+        else:
+            self._estimate = tuple([(b - a) * inv_dt - alpha * tau
+                                    for a, b, tau in zip(v0, v1, tau1, strict=True)])
         return self._estimate
 
 

@@ -68,6 +68,7 @@ from ulpes_control.laws.base import (
 )
 
 _HALF_PI = 0.5 * math.pi
+_copysign, _cos, _isfinite = math.copysign, math.cos, math.isfinite  # bound once: per-step calls
 
 
 @register_law("uptac")
@@ -160,6 +161,14 @@ class Uptac(ControlLaw):
         self._inv_eta = 1.0 / self.params["uptac.eta"]
         self._leakage = self.params["uptac.adaptive_leakage"]
         self._zeta_limit = self.params["uptac.adaptive_limit"]
+        # Products the step would form anew each time (the same values: a·b is a·b).
+        self._alpha = common.alpha
+        self._alpha_phi = tuple(common.alpha * phi for phi in common.phi)
+        self._half_lambda0 = tuple(0.5 * l0 for l0 in lambda0)
+        self._step_constants = (
+            self._k_barrier, self._k_s1, self._k_lam, self._k_s2, self._k_adapt,
+            self._k_comp1_s1, self._k_comp2_s1, self._k_c3, self._k_c5, self._comp1_gain,
+            self._c2_gain, self._c3_ratio, self._c3_base, self._c5_gain, self._inv_eta)
         self.reset()
 
     def reset(self) -> None:
@@ -169,30 +178,30 @@ class Uptac(ControlLaw):
         self._frozen = [None] * self.joints
         self.gain_lambda2 = (0.0,) * self.joints   # last lambda2 per joint (for inspection)
 
-    def _torque(self, j: int, q: float, velocity_change: float = 0.0) -> tuple[float, float]:
-        """tau_v of joint j at auxiliary state q (and error rate e' + velocity_change) for the
-        frozen step terms; returns (tau_v, s2)."""
-        g, g_rate, e, e_rate, base, lam2, w_star, comp1, comp2, phi = self._frozen[j]
-        alpha = self.context.alpha
-        z2_over_g = e_rate + velocity_change - alpha * q     # z2/g_s = e' - alpha·q
+    def _torque(self, frozen: tuple, q: float, velocity_change: float = 0.0
+                ) -> tuple[float, float]:
+        """tau_v of a joint at auxiliary state q (and error rate e' + velocity_change) for its
+        ``frozen`` step terms (see update); returns (tau_v, s2)."""
+        g, g_rate, e_rate, base, lam2, w_star, comp1, comp2, alpha_phi, alpha_g, g_rate_e = frozen
+        z2_over_g = e_rate + velocity_change - self._alpha * q     # z2/g_s = e' - alpha·q
         z2 = g * z2_over_g
-        s2 = math.copysign(abs(z2) ** self._k_s2, z2) - w_star
+        s2 = _copysign(abs(z2) ** self._k_s2, z2) - w_star
         abs_s2 = abs(s2)
         if abs_s2 >= self._s2_floor:
-            ramp1 = math.copysign(abs_s2 ** self._k_comp1_s2, s2)
-            ramp2 = math.copysign(abs_s2 ** self._k_comp2_s2, s2)
+            ramp1 = _copysign(abs_s2 ** self._k_comp1_s2, s2)
+            ramp2 = _copysign(abs_s2 ** self._k_comp2_s2, s2)
         else:  # floored: linear through 0, continuous at |s2| = floor
             ramp1 = s2 * self._floor_comp1
             ramp2 = s2 * self._floor_comp2
-        q_comp = (comp1 * ramp1 + comp2 * ramp2) * abs(g_rate * e + alpha * g * q)
-        drive = lam2 * math.copysign(abs_s2 ** self._k_ctrl, s2) + g_rate * z2_over_g
-        tau = -self._inv_alpha * (base + alpha * phi * q + (drive + q_comp) / g)
+        q_comp = (comp1 * ramp1 + comp2 * ramp2) * abs(g_rate_e + alpha_g * q)
+        drive = lam2 * _copysign(abs_s2 ** self._k_ctrl, s2) + g_rate * z2_over_g
+        tau = -self._inv_alpha * (base + alpha_phi * q + (drive + q_comp) / g)
         return tau, s2
 
     def torque_given_auxiliary(self, joint: int, auxiliary: float,
                                velocity_change: float = 0.0) -> float:
         """tau_v of (3.45) for ``joint`` at q = ``auxiliary`` (see ControlLaw)."""
-        return self._torque(joint, auxiliary, velocity_change)[0]
+        return self._torque(self._frozen[joint], auxiliary, velocity_change)[0]
 
     def update(self, inputs: LawInputs) -> LawOutput:
         """tau_v of (3.45) per joint; first advances the adaptive law (3.47) over the last dt."""
@@ -205,43 +214,49 @@ class Uptac(ControlLaw):
                 zeta.append(limit if z > limit else -limit if z < -limit else z)
             self.adaptive_estimate = tuple(zeta)
         g, g_rate = inputs.shifting, inputs.shifting_rate
-        clip = self.context.barrier_clip
-        phis = self.context.phi
+        alpha_g = self._alpha * g
+        clip, clip_ratio = self.context.barrier_clip, self._clip_ratio
+        (k_barrier, k_s1, k_lam, k_s2, k_adapt, k_comp1_s1, k_comp2_s1, k_c3, k_c5, comp1_gain,
+         c2_gain, c3_ratio, c3_base, c5_gain, inv_eta) = self._step_constants
+        exo_position, exo_velocity = inputs.exo_position, inputs.exo_velocity
+        ref_position, ref_velocity = inputs.reference_position, inputs.reference_velocity
+        ref_acceleration, lumped = inputs.reference_acceleration, inputs.lumped_estimate
+        lower, upper, auxiliary = inputs.funnel_lower, inputs.funnel_upper, inputs.auxiliary
+        zeta, frozen_terms, torque = self.adaptive_estimate, self._frozen, self._torque
         torques, violations, rates, gains = [], [], [], []
         for j in range(self.joints):
-            e = inputs.exo_position[j] - inputs.reference_position[j]
-            e_rate = inputs.exo_velocity[j] - inputs.reference_velocity[j]
+            e = exo_position[j] - ref_position[j]
+            e_rate = exo_velocity[j] - ref_velocity[j]
             z1 = g * e
             if z1 <= 0.0:
-                mu, slope = inputs.funnel_lower[j], self._slope_lower[j]
+                mu, slope = lower[j], self._slope_lower[j]
             else:
-                mu, slope = inputs.funnel_upper[j], self._slope_upper[j]
+                mu, slope = upper[j], self._slope_upper[j]
             ratio = abs(z1) / mu
-            violated = ratio >= self._clip_ratio   # x = ratio^k >= clip, without overflow
-            x = clip if violated else ratio ** self._k_barrier
-            cos_x = math.cos(_HALF_PI * x)
+            violated = ratio >= clip_ratio   # x = ratio^k >= clip, without overflow
+            x = clip if violated else ratio ** k_barrier
+            cos_x = _cos(_HALF_PI * x)
             xi = 1.0 / (cos_x * cos_x)
-            abs_s1 = abs(z1) ** self._k_s1
-            lam_term = slope * abs_s1 ** self._k_lam
+            abs_s1 = abs(z1) ** k_s1
+            lam_term = slope * abs_s1 ** k_lam
             lam1 = self._lambda0[j] + lam_term
-            lam1_pow = lam1 ** self._k_s2
-            w_star = -math.copysign(lam1_pow * abs_s1, z1)     # [z2*]^(sigma/r2)
-            c2 = self._c2_gain * lam1_pow / lam1 * lam_term
-            c3 = c2 * self._c3_ratio * (c2 * self._c3_base) ** self._k_c3
+            lam1_pow = lam1 ** k_s2
+            w_star = -_copysign(lam1_pow * abs_s1, z1)     # [z2*]^(sigma/r2)
+            c2 = c2_gain * lam1_pow / lam1 * lam_term
+            c3 = c2 * c3_ratio * (c2 * c3_base) ** k_c3
             c4 = c2 * lam1 + 1.0
-            c5 = self._c5_gain * c4 * (self._c5_inner[j] * c4) ** self._k_c5
-            lam2 = self._c1[j] + c5 + self._comp1_gain * c3 + 0.5 * self._lambda0[j]
-            comp1 = self._comp1_gain * c2 * abs_s1 ** self._k_comp1_s1
-            comp2 = abs_s1 ** self._k_comp2_s1
-            base = (inputs.lumped_estimate[j] - inputs.reference_acceleration[j]
-                    + self.adaptive_estimate[j])
-            self._frozen[j] = (g, g_rate, e, e_rate, base, lam2, w_star, comp1, comp2, phis[j])
-            q = inputs.auxiliary[j]
-            tau, s2 = self._torque(j, q)
+            c5 = c5_gain * c4 * (self._c5_inner[j] * c4) ** k_c5
+            lam2 = self._c1[j] + c5 + comp1_gain * c3 + self._half_lambda0[j]
+            comp1 = comp1_gain * c2 * abs_s1 ** k_comp1_s1
+            comp2 = abs_s1 ** k_comp2_s1
+            base = lumped[j] - ref_acceleration[j] + zeta[j]
+            frozen_terms[j] = frozen = (g, g_rate, e_rate, base, lam2, w_star, comp1, comp2,
+                                        self._alpha_phi[j], alpha_g, g_rate * e)
+            tau, s2 = torque(frozen, auxiliary[j])
             torques.append(tau)
             violations.append(violated)
             gains.append(lam2)
-            rates.append(self._inv_eta * g * xi * math.copysign(abs(s2) ** self._k_adapt, s2))
-        self._adaptive_rate = tuple(r if math.isfinite(r) else 0.0 for r in rates)
+            rates.append(inv_eta * g * xi * _copysign(abs(s2) ** k_adapt, s2))
+        self._adaptive_rate = tuple([r if _isfinite(r) else 0.0 for r in rates])
         self.gain_lambda2 = tuple(gains)
-        return self.output(inputs, torques, self.adaptive_estimate, violations)
+        return self.output(inputs, torques, zeta, violations)
