@@ -46,9 +46,7 @@ def forward_kinematics(theta, l1: float = DEFAULT_L1, l2: float = DEFAULT_L2) ->
 
 def jacobian_tuple(t1: float, t2: float, l1: float, l2: float):
     """Scalar Jacobian entries (j11, j12, j21, j22) of ∂P/∂θ."""
-    s1, c1 = math.sin(t1), math.cos(t1)
-    s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
-    return (-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
+    return _trig_and_jacobian(t1, t2, l1, l2)[4]
 
 
 def jacobian(theta, l1: float = DEFAULT_L1, l2: float = DEFAULT_L2) -> np.ndarray:
@@ -105,17 +103,35 @@ def joint_velocity_tuple(t1: float, t2: float, vx: float, vy: float, l1: float, 
     return _solve(*jacobian_tuple(t1, t2, l1, l2), vx, vy)
 
 
-def joint_acceleration_tuple(t1: float, t2: float, w1: float, w2: float, ax: float, ay: float,
-                             l1: float, l2: float):
-    """Scalar θ̈ = J⁻¹(p̈ − J̇ θ̇)."""
+def _trig_and_jacobian(t1: float, t2: float, l1: float, l2: float):
+    """(sin θ1, cos θ1, sin θ12, cos θ12, (j11, j12, j21, j22)): J and the terms of J̇θ̇."""
     s1, c1 = math.sin(t1), math.cos(t1)
     s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
+    return s1, c1, s12, c12, (-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
+
+
+def _acceleration(s1: float, c1: float, s12: float, c12: float, j, w1: float, w2: float,
+                  ax: float, ay: float, l1: float, l2: float):
     w12 = w1 + w2
     # J̇ θ̇ = centripetal terms: −l1 ω1² (cosθ1, sinθ1) − l2 (ω1+ω2)² (cos θ12, sin θ12).
     jdot_x = -l1 * c1 * w1 * w1 - l2 * c12 * w12 * w12
     jdot_y = -l1 * s1 * w1 * w1 - l2 * s12 * w12 * w12
-    j = (-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
     return _solve(*j, ax - jdot_x, ay - jdot_y)
+
+
+def joint_acceleration_tuple(t1: float, t2: float, w1: float, w2: float, ax: float, ay: float,
+                             l1: float, l2: float):
+    """Scalar θ̈ = J⁻¹(p̈ − J̇ θ̇)."""
+    return _acceleration(*_trig_and_jacobian(t1, t2, l1, l2), w1, w2, ax, ay, l1, l2)
+
+
+def joint_rates_tuple(t1: float, t2: float, vx: float, vy: float, ax: float, ay: float,
+                      l1: float, l2: float):
+    """Scalar (θ̇1, θ̇2, θ̈1, θ̈2): θ̇ = J⁻¹ ṗ and θ̈ = J⁻¹(p̈ − J̇ θ̇) in one go, sharing J's sines
+    and cosines (the same values as joint_velocity_tuple and joint_acceleration_tuple)."""
+    s1, c1, s12, c12, j = _trig_and_jacobian(t1, t2, l1, l2)
+    w1, w2 = _solve(*j, vx, vy)
+    return (w1, w2, *_acceleration(s1, c1, s12, c12, j, w1, w2, ax, ay, l1, l2))
 
 
 def joint_velocity(theta, endpoint_velocity, l1: float = DEFAULT_L1,

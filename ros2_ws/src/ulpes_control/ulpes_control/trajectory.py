@@ -214,8 +214,7 @@ class TrajectoryGenerator:
         ax, ay = ddx * r * r + dx * ra, ddy * r * r + dy * ra
         l1, l2 = self.l1, self.l2
         t1, t2 = kin.ik_angles(x, y, l1, l2, self.elbow_sign)
-        w1, w2 = kin.joint_velocity_tuple(t1, t2, vx, vy, l1, l2)
-        a1, a2 = kin.joint_acceleration_tuple(t1, t2, w1, w2, ax, ay, l1, l2)
+        w1, w2, a1, a2 = kin.joint_rates_tuple(t1, t2, vx, vy, ax, ay, l1, l2)
         return DesiredState((x, y), (vx, vy), (ax, ay), (t1, t2), (w1, w2), (a1, a2))
 
     def sample_cycle_time(self, cycle_time: float, cycle_duration: float) -> DesiredState:
