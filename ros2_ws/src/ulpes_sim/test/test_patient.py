@@ -81,3 +81,21 @@ def test_tremor_off_and_per_joint():
     t = Tremor((0.1, 0.0), 2.0, math.pi / 2)
     assert t(0.0) == pytest.approx((0.1, 0.0))
     assert t(0.25) == pytest.approx((-0.1, 0.0))
+
+
+def test_piece_gives_the_same_floats_as_the_schedule_on_every_substep():
+    """The plant evaluates k_m on its substeps from ``piece``: bit for bit __call__'s values."""
+    s = CapabilitySchedule(CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES)
+    dts, n, spanning = 0.00025, 4, 0
+    for k in range(-10, 30000, 7):
+        t0 = k * 0.001
+        piece = s.piece(t0, t0 + (n - 1) * dts)
+        if piece is None:
+            spanning += 1
+            assert any(t0 < knot <= t0 + (n - 1) * dts for knot in s.times)
+            continue
+        value, slope, knot = piece
+        for i in range(n):
+            t = t0 + i * dts
+            assert value + slope * (t - knot) == s(t)
+    assert s.piece(5.9995, 6.0005) is None and spanning <= 3

@@ -450,7 +450,9 @@ class Plant:
         # Every constant of the step, unpacked there in one go.
         self._step_constants = (*cfg.torque_limit, *cfg.strap_stiffness, *cfg.strap_damping,
                                 *cfg.patient_stiffness, *cfg.patient_damping, *self._armature,
-                                *self._exo_inertia, self._use_armature, cfg.gravity_in_plane)
+                                *self._exo_inertia, 2.0 * self._exo_inertia[2],
+                                self._exo_inertia[1] + self._armature[1], self._use_armature,
+                                cfg.gravity_in_plane)
         self._tremor = cfg.tremor if cfg.tremor.active else None  # inactive: zeros, no call
 
     def _load_arms(self, gui: bool) -> int:
@@ -568,8 +570,8 @@ class Plant:
         if active:
             dp = _finite_pair(desired_position, "desired_position")
 
-        (lim1, lim2, ks1, ks2, bs1, bs2, kp1, kp2, bp1, bp2, j1, j2, m11c, m22c, ac,
-         armature, gravity) = self._step_constants
+        (lim1, lim2, ks1, ks2, bs1, bs2, kp1, kp2, bp1, bp2, j1, j2, m11c, m22c, ac, two_ac,
+         a22, armature, gravity) = self._step_constants
         sat1, sat2 = c1 > lim1 or c1 < -lim1, c2 > lim2 or c2 < -lim2
         m1 = lim1 if c1 > lim1 else -lim1 if c1 < -lim1 else c1
         m2 = lim2 if c2 > lim2 else -lim2 if c2 < -lim2 else c2
@@ -586,17 +588,21 @@ class Plant:
         torque_mode, joints = p.TORQUE_CONTROL, self._joints
         speed_limit = self._speed_limit
 
-        t0, dts = self._time, self._dt_sub
+        t0, dts, substeps = self._time, self._dt_sub, self._substeps
+        # k_m on this step's substeps from its linear piece (None: a knot inside the step)
+        piece = schedule.piece(t0, t0 + (substeps - 1) * dts)
+        if piece is not None:
+            km_value, km_slope, km_knot = piece
         start = (self._qe, self._ve, self._qp, self._vp)
         (qe0, qe1), (ve0, ve1), (qp0, qp1), (vp0, vp1) = start
         r1 = r2 = 0.0
         record = None
-        for k in range(self._substeps):
+        for k in range(substeps):
             t = t0 + k * dts
             # Strap (2.3): +τ_s on the patient, −τ_s on the exoskeleton.
             s1 = ks1 * (qe0 - qp0) + bs1 * (ve0 - vp0)
             s2 = ks2 * (qe1 - qp1) + bs2 * (ve1 - vp1)
-            km = schedule(t)
+            km = schedule(t) if piece is None else km_value + km_slope * (t - km_knot)
             if active:  # muscle (3.3)
                 p1 = km * (kp1 * (dp0 - qp0) + bp1 * (dv0 - vp0))
                 p2 = km * (kp2 * (dp1 - qp1) + bp2 * (dv1 - vp1))
@@ -612,12 +618,11 @@ class Plant:
             if armature:
                 # (M + J_r)θ̈ = τ − h  ⇒ apply τ − J_r θ̈, which pybullet turns into that θ̈.
                 # M and h = Cθ̇ + G of arm_model, inlined (Eq. 2.2).
-                cos2, sin2 = cos(qe1), sin(qe1)
+                cos2, ac_sin2 = cos(qe1), ac * sin(qe1)
                 a12 = m22c + ac * cos2
-                a11 = m11c + 2.0 * ac * cos2 + j1
-                a22 = m22c + j2
-                h1 = -ac * sin2 * (2.0 * ve0 * ve1 + ve1 * ve1)
-                h2 = ac * sin2 * ve0 * ve0
+                a11 = m11c + two_ac * cos2 + j1
+                h1 = -ac_sin2 * (2.0 * ve0 * ve1 + ve1 * ve1)
+                h2 = ac_sin2 * ve0 * ve0
                 if gravity:
                     g1, g2 = arm_model.gravity_vector(self.exo_arm, (qe0, qe1), gravity)
                     h1 += g1
