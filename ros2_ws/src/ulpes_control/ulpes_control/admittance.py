@@ -36,6 +36,10 @@ ADMITTANCE_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+# Step lengths whose coefficients are kept (a 40 s run at 1 kHz has 15 distinct ones).
+_CACHED_STEPS = 64
+
+
 class AdmittanceFilter:
     """(3.5)-(3.6) per joint [shoulder, elbow] with exact first-order-hold discretisation (module
     docstring). Two joints: the per-step update is written out for them (plain floats, ~3x
@@ -48,7 +52,7 @@ class AdmittanceFilter:
             raise ValueError("stiffness and damping need one value per joint")
         if len(self.stiffness) != 2:
             raise ValueError(f"two joints [shoulder, elbow], got {len(self.stiffness)}")
-        self._coeff_dt = None
+        self._coeffs: dict[float, tuple[float, ...]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -59,17 +63,20 @@ class AdmittanceFilter:
         self._last_patient_velocity = None
 
     def _coefficients(self, dt: float) -> tuple[float, ...]:
-        """(a, b0, b1) of joint 0, then of joint 1, for step dt."""
-        if dt != self._coeff_dt:  # recompute only when the step changes
-            self._coeff_dt = dt
+        """(a, b0, b1) of joint 0, then of joint 1, for step dt; cached per dt (steps of one
+        period differ in the last bits, as differences of time stamps, but take few values)."""
+        coeffs = self._coeffs.get(dt)
+        if coeffs is None:
+            if len(self._coeffs) >= _CACHED_STEPS:
+                self._coeffs.clear()
             coeffs = []
             for k, b in zip(self.stiffness, self.damping, strict=True):
                 tc = b / k
                 a = math.exp(-dt / tc)
                 ratio = (tc / dt) * (1.0 - a)   # in (0, 1) for any dt > 0
                 coeffs += (a, (1.0 - ratio) / k, (ratio - a) / k)
-            self._coeffs = tuple(coeffs)
-        return self._coeffs
+            coeffs = self._coeffs[dt] = tuple(coeffs)
+        return coeffs
 
     def update(self, patient_position: Sequence[float], patient_velocity: Sequence[float],
                assist_torque_desired: Sequence[float], dt: float

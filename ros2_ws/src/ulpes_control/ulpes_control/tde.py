@@ -46,6 +46,8 @@ AUXILIARY_PARAMS: tuple[ParamSpec, ...] = (
 
 # A sample counts as "at t - Delta" within a quarter delay (clock jitter, float sums of 0.001).
 _DELAY_TOLERANCE = 0.25
+# Step lengths whose coefficients are kept (a 40 s run at 1 kHz has 15 distinct ones).
+_CACHED_STEPS = 64
 
 
 def saturate(torque: float, limit: float) -> float:
@@ -141,7 +143,7 @@ class AuxiliarySystem:
         self.phi = tuple(float(v) for v in phi)
         self.torque_limit = tuple(float(v) for v in torque_limit)
         self.substeps = int(substeps)
-        self._decay_dt = None
+        self._decays: dict[float, tuple[float, ...]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -149,10 +151,14 @@ class AuxiliarySystem:
         self.state = (0.0,) * len(self.phi)
 
     def _decay(self, dt: float) -> tuple[float, ...]:
-        if dt != self._decay_dt:  # cache e^{-phi·dt}: dt is almost always the same
-            self._decay_dt = dt
-            self._decays = tuple(math.exp(-p * dt) for p in self.phi)
-        return self._decays
+        # e^{-phi·dt} cached per dt: steps of one period Δ differ in the last bits (differences
+        # of time stamps), but there are only a few such values.
+        decays = self._decays.get(dt)
+        if decays is None:
+            if len(self._decays) >= _CACHED_STEPS:
+                self._decays.clear()
+            decays = self._decays[dt] = tuple(math.exp(-p * dt) for p in self.phi)
+        return decays
 
     def advance(self, dt: float, torque_unsaturated: Sequence[float],
                 torque_saturated: Sequence[float],
