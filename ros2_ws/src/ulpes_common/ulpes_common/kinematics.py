@@ -70,8 +70,9 @@ def ik_angles(x: float, y: float, l1: float, l2: float, elbow_sign: int = 1) -> 
         raise ValueError(
             f"point ({x:g}, {y:g}) m is unreachable: its distance {math.sqrt(r2):g} m from the "
             f"shoulder is outside [{abs(l1 - l2):g}, {l1 + l2:g}] m (l1={l1:g}, l2={l2:g})")
-    c2 = min(1.0, max(-1.0, c2))
-    s2 = elbow_sign * math.sqrt(max(0.0, 1.0 - c2 * c2))
+    # Clamp into [-1, 1] (c2 is finite here); conditionals, not min/max: this runs every step.
+    c2 = 1.0 if c2 > 1.0 else -1.0 if c2 < -1.0 else c2
+    s2 = elbow_sign * math.sqrt(1.0 - c2 * c2)  # |c2| <= 1: c2·c2 <= 1, never negative
     t2 = math.atan2(s2, c2)
     t1 = math.atan2(y, x) - math.atan2(l2 * s2, l1 + l2 * c2)
     # Wrap θ1 into (−π, π] so the same point always gives the same angles.
