@@ -49,6 +49,7 @@ from ulpes_control.tde import (
 )
 
 JOINTS = 2
+_isfinite = math.isfinite
 
 
 def law_spec() -> ParamSpec:
@@ -175,15 +176,16 @@ class InnerLoopController:
                 self.reset()
                 last_time = None
         # Plain floats from lists, tuples, numpy or array.array (numpy scalars are slow).
-        measured = ((float(exo_position[0]), float(exo_position[1])),
-                    (float(exo_velocity[0]), float(exo_velocity[1])),
-                    (float(patient_position[0]), float(patient_position[1])),
-                    (float(patient_velocity[0]), float(patient_velocity[1])),
-                    (float(exo_applied_torque[0]), float(exo_applied_torque[1])),
-                    (float(assist_torque_desired[0]), float(assist_torque_desired[1])))
+        qe0, qe1 = float(exo_position[0]), float(exo_position[1])
+        we0, we1 = float(exo_velocity[0]), float(exo_velocity[1])
+        qp0, qp1 = float(patient_position[0]), float(patient_position[1])
+        wp0, wp1 = float(patient_velocity[0]), float(patient_velocity[1])
+        ta0, ta1 = float(exo_applied_torque[0]), float(exo_applied_torque[1])
+        td0, td1 = float(assist_torque_desired[0]), float(assist_torque_desired[1])
+        measured = ((qe0, qe1), (we0, we1), (qp0, qp1), (wp0, wp1), (ta0, ta1), (td0, td1))
         # One sum: NaN or inf anywhere makes it non-finite (an overflow of finite values only
         # costs a repair that changes nothing).
-        if not math.isfinite(sum(map(sum, measured))):
+        if not _isfinite(qe0 + qe1 + we0 + we1 + qp0 + qp1 + wp0 + wp1 + ta0 + ta1 + td0 + td1):
             measured = self._repair(measured)
         self._last_measured = measured
         theta_e, omega_e, theta_p, omega_p, tau_applied, tau_da = measured
@@ -207,15 +209,17 @@ class InnerLoopController:
             time, dt, theta_e, omega_e, ref_pos, ref_vel, ref_acc, lumped, q,
             lower, upper, lower_rate, upper_rate, g, g_rate))
         tau_c = law_out.torque
-        limit1, limit2 = self._torque_limit
-        tau_m = (saturate(tau_c[0], limit1), saturate(tau_c[1], limit2))
+        tau_m = (saturate(tau_c[0], self._torque_limit[0]),
+                 saturate(tau_c[1], self._torque_limit[1]))
         violation = law_out.funnel_violation
         count = self.violation_count
         self.violation_count = count = (count[0] + bool(violation[0]),
                                         count[1] + bool(violation[1]))
         error = (theta_e[0] - ref_pos[0], theta_e[1] - ref_pos[1])
         zeta = law_out.adaptive_estimate
-        if not math.isfinite(sum(map(sum, (ref_pos, ref_vel, ref_acc, error, lumped, zeta)))):
+        if not _isfinite(ref_pos[0] + ref_pos[1] + ref_vel[0] + ref_vel[1] + ref_acc[0]
+                         + ref_acc[1] + error[0] + error[1] + lumped[0] + lumped[1] + zeta[0]
+                         + zeta[1]):
             # only on float overflow of absurd inputs; the torques are finite (law output)
             ref_pos, ref_vel, ref_acc = _finite(ref_pos), _finite(ref_vel), _finite(ref_acc)
             error, lumped, zeta = _finite(error), _finite(lumped), _finite(zeta)
