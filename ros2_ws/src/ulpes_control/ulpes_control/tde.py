@@ -48,6 +48,7 @@ AUXILIARY_PARAMS: tuple[ParamSpec, ...] = (
 _DELAY_TOLERANCE = 0.25
 # Step lengths whose coefficients are kept (a 40 s run at 1 kHz has 15 distinct ones).
 _CACHED_STEPS = 64
+_isfinite = math.isfinite
 
 
 def saturate(torque: float, limit: float) -> float:
@@ -170,28 +171,30 @@ class AuxiliarySystem:
         if dt <= 0.0:
             return self.state
         decays = self._decay(dt)
-        new = []
-        for j, q in enumerate(self.state):
-            phi, decay = self.phi[j], decays[j]
-            if torque_of_q is None:
-                d_tau = torque_saturated[j] - torque_unsaturated[j]
-                q = q * decay + d_tau * (1.0 - decay) / phi
-            else:
-                accel = error_acceleration[j] if error_acceleration is not None else 0.0
-                q = self._advance_coupled(j, q, dt, phi, decay, torque_unsaturated[j],
-                                          torque_of_q, accel)
-            new.append(q if math.isfinite(q) else 0.0)
-        self.state = tuple(new)
+        if torque_of_q is None:
+            new = [q * decay + (m - v) * (1.0 - decay) / phi
+                   for q, phi, decay, v, m in zip(self.state, self.phi, decays,
+                                                  torque_unsaturated, torque_saturated,
+                                                  strict=True)]
+        else:
+            if error_acceleration is None:
+                error_acceleration = (0.0,) * len(self.phi)
+            new = []
+            for j, (q, phi, decay, limit, tau_v0, accel) in enumerate(zip(
+                    self.state, self.phi, decays, self.torque_limit, torque_unsaturated,
+                    error_acceleration, strict=True)):
+                if abs(tau_v0) <= limit:
+                    q_end = q * decay
+                    if q == 0.0 or abs(torque_of_q(j, q_end, accel * dt)) <= limit:
+                        new.append(q_end)  # unsaturated throughout: Delta_tau = 0, exact decay
+                        continue
+                new.append(self._advance_saturated(j, q, dt, phi, limit, torque_of_q, accel))
+        self.state = tuple([q if _isfinite(q) else 0.0 for q in new])
         return self.state
 
-    def _advance_coupled(self, j: int, q: float, dt: float, phi: float, decay: float,
-                         tau_v0: float, torque_of_q: TorqueOfAuxiliary, accel: float) -> float:
-        limit = self.torque_limit[j]
-        if abs(tau_v0) <= limit:
-            q_end = q * decay
-            if q == 0.0 or abs(torque_of_q(j, q_end, accel * dt)) <= limit:
-                return q_end  # unsaturated throughout: Delta_tau = 0, exact decay
-
+    def _advance_saturated(self, j: int, q: float, dt: float, phi: float, limit: float,
+                           torque_of_q: TorqueOfAuxiliary, accel: float) -> float:
+        """q over dt on substeps by linearly implicit Euler (class docstring)."""
         h = dt / self.substeps
         for n in range(self.substeps):
             velocity_change = accel * (n + 1) * h  # at the substep's end (linearly implicit)
