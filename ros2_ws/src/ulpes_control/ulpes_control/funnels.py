@@ -131,16 +131,16 @@ class PerformanceFunnel:
         object.__setattr__(self, "final_width", tuple(float(v) for v in self.final_width))
         if len(self.initial_excess) != len(self.final_width):
             raise ValueError("initial_excess and final_width need one value per joint")
+        object.__setattr__(self, "_zero_rate", (0.0,) * len(self.final_width))
 
     def value_and_rate(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(mu(t), d(mu)/dt) per joint as tuples of floats (the per-step path)."""
         td = self.predefined_time
-        zeros = (0.0,) * len(self.final_width)
         if t >= td:
-            return self.final_width, zeros
+            return self.final_width, self._zero_rate
         w = 1.0 - t / td if t > 0.0 else 1.0
         if w <= _W_NEGLIGIBLE:
-            return self.final_width, zeros
+            return self.final_width, self._zero_rate
         decay = math.exp(1.0 - 1.0 / w)
         shape = w * decay                                       # mu = mu0·shape + mu_inf
         slope = 0.0 if t < 0.0 else -(1.0 + 1.0 / w) * decay / td
@@ -199,7 +199,8 @@ class ShiftingFunction:
 
     def value_and_rate(self, t: float) -> tuple[float, float]:
         """(g_s(t), dg_s/dt) of (3.14), continuous form; see :func:`shifting_value`."""
-        ramp = max(t, 0.0) / self.shifting_time + self.offset
+        # max(t, 0.0) without the call (NaN stays NaN, as with max)
+        ramp = (t if not t < 0.0 else 0.0) / self.shifting_time + self.offset
         if ramp >= 1.0:
             return 1.0, 0.0
         return ramp, (1.0 / self.shifting_time if t >= 0.0 else 0.0)

@@ -68,6 +68,7 @@ class TimeDelayEstimator:
     def __init__(self, alpha: float, delay: float, joints: int = 2):
         self.alpha = float(alpha)
         self.delay = float(delay)
+        self._tolerance = _DELAY_TOLERANCE * self.delay
         self.joints = joints
         self.reset()
 
@@ -93,7 +94,7 @@ class TimeDelayEstimator:
         if type(applied_torque) is not tuple:
             applied_torque = tuple(applied_torque)
         history.append((time, velocity, applied_torque))
-        cutoff = time - self.delay + _DELAY_TOLERANCE * self.delay
+        cutoff = time - self.delay + self._tolerance
         while len(history) >= 3 and history[1][0] <= cutoff:
             history.popleft()
         if len(history) < 2 or history[0][0] > cutoff:
