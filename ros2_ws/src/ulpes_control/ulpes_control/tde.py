@@ -46,6 +46,9 @@ AUXILIARY_PARAMS: tuple[ParamSpec, ...] = (
 
 # A sample counts as "at t - Delta" within a quarter delay (clock jitter, float sums of 0.001).
 _DELAY_TOLERANCE = 0.25
+# Step lengths whose coefficients are kept (a 40 s run at 1 kHz has 15 distinct ones).
+_CACHED_STEPS = 64
+_isfinite = math.isfinite
 
 
 def saturate(torque: float, limit: float) -> float:
@@ -65,6 +68,7 @@ class TimeDelayEstimator:
     def __init__(self, alpha: float, delay: float, joints: int = 2):
         self.alpha = float(alpha)
         self.delay = float(delay)
+        self._tolerance = _DELAY_TOLERANCE * self.delay
         self.joints = joints
         self.reset()
 
@@ -90,7 +94,7 @@ class TimeDelayEstimator:
         if type(applied_torque) is not tuple:
             applied_torque = tuple(applied_torque)
         history.append((time, velocity, applied_torque))
-        cutoff = time - self.delay + _DELAY_TOLERANCE * self.delay
+        cutoff = time - self.delay + self._tolerance
         while len(history) >= 3 and history[1][0] <= cutoff:
             history.popleft()
         if len(history) < 2 or history[0][0] > cutoff:
@@ -99,8 +103,12 @@ class TimeDelayEstimator:
         t1, v1, tau1 = history[1]
         inv_dt = 1.0 / (t1 - t0)
         alpha = self.alpha
-        self._estimate = tuple([(b - a) * inv_dt - alpha * tau
-                                for a, b, tau in zip(v0, v1, tau1, strict=True)])
+        if self.joints == 2:  # written out: the per-step case
+            self._estimate = ((v1[0] - v0[0]) * inv_dt - alpha * tau1[0],
+                              (v1[1] - v0[1]) * inv_dt - alpha * tau1[1])
+        else:
+            self._estimate = tuple([(b - a) * inv_dt - alpha * tau
+                                    for a, b, tau in zip(v0, v1, tau1, strict=True)])
         return self._estimate
 
 
@@ -137,7 +145,7 @@ class AuxiliarySystem:
         self.phi = tuple(float(v) for v in phi)
         self.torque_limit = tuple(float(v) for v in torque_limit)
         self.substeps = int(substeps)
-        self._decay_dt = None
+        self._decays: dict[float, tuple[float, ...]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -145,10 +153,14 @@ class AuxiliarySystem:
         self.state = (0.0,) * len(self.phi)
 
     def _decay(self, dt: float) -> tuple[float, ...]:
-        if dt != self._decay_dt:  # cache e^{-phi·dt}: dt is almost always the same
-            self._decay_dt = dt
-            self._decays = tuple(math.exp(-p * dt) for p in self.phi)
-        return self._decays
+        # e^{-phi·dt} cached per dt: steps of one period Δ differ in the last bits (differences
+        # of time stamps), but there are only a few such values.
+        decays = self._decays.get(dt)
+        if decays is None:
+            if len(self._decays) >= _CACHED_STEPS:
+                self._decays.clear()
+            decays = self._decays[dt] = tuple(math.exp(-p * dt) for p in self.phi)
+        return decays
 
     def advance(self, dt: float, torque_unsaturated: Sequence[float],
                 torque_saturated: Sequence[float],
@@ -160,28 +172,30 @@ class AuxiliarySystem:
         if dt <= 0.0:
             return self.state
         decays = self._decay(dt)
-        new = []
-        for j, q in enumerate(self.state):
-            phi, decay = self.phi[j], decays[j]
-            if torque_of_q is None:
-                d_tau = torque_saturated[j] - torque_unsaturated[j]
-                q = q * decay + d_tau * (1.0 - decay) / phi
-            else:
-                accel = error_acceleration[j] if error_acceleration is not None else 0.0
-                q = self._advance_coupled(j, q, dt, phi, decay, torque_unsaturated[j],
-                                          torque_of_q, accel)
-            new.append(q if math.isfinite(q) else 0.0)
-        self.state = tuple(new)
+        if torque_of_q is None:
+            new = [q * decay + (m - v) * (1.0 - decay) / phi
+                   for q, phi, decay, v, m in zip(self.state, self.phi, decays,
+                                                  torque_unsaturated, torque_saturated,
+                                                  strict=True)]
+        else:
+            if error_acceleration is None:
+                error_acceleration = (0.0,) * len(self.phi)
+            new = []
+            for j, (q, phi, decay, limit, tau_v0, accel) in enumerate(zip(
+                    self.state, self.phi, decays, self.torque_limit, torque_unsaturated,
+                    error_acceleration, strict=True)):
+                if abs(tau_v0) <= limit:
+                    q_end = q * decay
+                    if q == 0.0 or abs(torque_of_q(j, q_end, accel * dt)) <= limit:
+                        new.append(q_end)  # unsaturated throughout: Delta_tau = 0, exact decay
+                        continue
+                new.append(self._advance_saturated(j, q, dt, phi, limit, torque_of_q, accel))
+        self.state = tuple([q if _isfinite(q) else 0.0 for q in new])
         return self.state
 
-    def _advance_coupled(self, j: int, q: float, dt: float, phi: float, decay: float,
-                         tau_v0: float, torque_of_q: TorqueOfAuxiliary, accel: float) -> float:
-        limit = self.torque_limit[j]
-        if abs(tau_v0) <= limit:
-            q_end = q * decay
-            if q == 0.0 or abs(torque_of_q(j, q_end, accel * dt)) <= limit:
-                return q_end  # unsaturated throughout: Delta_tau = 0, exact decay
-
+    def _advance_saturated(self, j: int, q: float, dt: float, phi: float, limit: float,
+                           torque_of_q: TorqueOfAuxiliary, accel: float) -> float:
+        """q over dt on substeps by linearly implicit Euler (class docstring)."""
         h = dt / self.substeps
         for n in range(self.substeps):
             velocity_change = accel * (n + 1) * h  # at the substep's end (linearly implicit)
