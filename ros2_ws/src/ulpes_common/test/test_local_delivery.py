@@ -74,6 +74,7 @@ def test_payloads_reach_in_process_readers_in_order_and_still_go_out_over_dds(lo
     topics.create_graph_subscription(outer, None, topics.PATIENT_JOINT_STATES,
                                      lambda d: got.append(("outer", d)), raw=True)
     assert isinstance(r_inner, topics.LocalSubscription)
+    assert topics.local_reader_nodes(topics.PATIENT_JOINT_STATES) == ["inner_loop", "outer_loop"]
     assert not inner.subscriptions and not outer.subscriptions  # no DDS reader in the process
     assert r_inner.get_publisher_count() == 0
     pub = topics.create_table_publisher(plant, None, topics.PATIENT_JOINT_STATES)

@@ -286,6 +286,7 @@ class LocalDelivery:
         self.taps: dict[str, list] = {}        # topic -> callbacks(bytes), called at publish
         self.publishers: dict[str, list] = {}  # topic -> [(node name, namespace)] tapped here
         self.readers: dict[str, list] = {}     # topic -> in-process readers' callbacks(bytes)
+        self.reader_nodes: dict[str, list] = {}  # topic -> names of the nodes of those readers
         self.delivered: frozenset = frozenset()  # topics read in-process (publisher hosted)
         self.queue = collections.deque()       # (callback, bytes) not yet delivered
         self.draining = False
@@ -376,6 +377,12 @@ def add_local_tap(topic: str, callback) -> bool:
     return True
 
 
+def local_reader_nodes(topic: str) -> list[str]:
+    """Names of this process's nodes that read ``topic`` in-process (no DDS reader: the ROS
+    graph does not show them)."""
+    return list(_local.reader_nodes.get(topic, ())) if _local is not None else []
+
+
 def local_publishers(topic: str) -> list:
     """(node name, namespace) of this process's tapped publishers of ``topic``."""
     return list(_local.publishers.get(topic, ())) if _local is not None else []
@@ -392,6 +399,7 @@ def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, ra
     if raw and local and _local is not None and topic in _local.delivered:
         reader = LocalSubscription(topic, callback)
         _local.readers.setdefault(topic, []).append(callback)
+        _local.reader_nodes.setdefault(topic, []).append(node.get_name())
         return reader
     from rclpy.event_handler import SubscriptionEventCallbacks
 
