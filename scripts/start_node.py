@@ -2,10 +2,14 @@
 """Start one ULPES-Sim node by itself, for users who wire their own graph.
 
     python3 scripts/start_node.py plant|outer_loop|inner_loop|recorder
-                                  [--params-file F] [--ros-args ...]
+                                  [--params-file F] [--domain N] [--discovery SPEC]
+                                  [--ros-args ...]
 
 The node runs in the foreground with the workspace environment (set up on first use). All nodes
-take ``use_sim_time`` from the params file (the scenario files set it for every node).
+take ``use_sim_time`` from the params file (the scenario files set it for every node); a run
+folder's ``params.yaml`` gives a node the run's effective parameters, e.g. to join a run split
+across hosts (README, Across hosts). ``--domain`` and ``--discovery`` (as run_sim's) set the ROS
+domain and discovery; without them the environment's ROS variables are used.
 """
 import argparse
 import os
@@ -29,6 +33,10 @@ def main() -> int:
 
     parser.add_argument("name", choices=sorted(NODES))
     parser.add_argument("--params-file", help="ROS 2 parameter YAML (e.g. scenarios/case1.yaml)")
+    parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID")
+    parser.add_argument("--discovery", default=None, metavar="SPEC",
+                        help="localhost, subnet, peers=ADDR[,ADDR] or server=ADDR[:PORT] "
+                             "(as run_sim's; default: the environment's ROS variables)")
     args, rest = parser.parse_known_args()
     if args.params_file and not Path(args.params_file).is_file():
         parser.error(f"--params-file {args.params_file}: no such file")
@@ -39,8 +47,17 @@ def main() -> int:
         except ScenarioError as exc:
             print(f"start_node: {exc}", file=sys.stderr)
             return 2
+    env = dict(os.environ)
+    if args.discovery is not None:
+        from ulpes_bringup.hosts import DiscoveryError, parse_discovery
+        try:
+            env = parse_discovery(args.discovery).environment(env)
+        except DiscoveryError as exc:
+            parser.error(str(exc))
+    if args.domain is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain)
     argv = node_command(args.name, args.params_file, rest)
-    os.execv(argv[0], argv)
+    os.execve(argv[0], argv, env)
 
 
 if __name__ == "__main__":

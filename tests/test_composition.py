@@ -11,17 +11,10 @@ import pytest
 
 from conftest import REPO
 from test_run_sim import PER_STEP, _graph_processes, _read_with_rosbags
+from ulpes_testing import assert_same_steps
+from ulpes_testing.checks import step_columns
 
 pytestmark = pytest.mark.integration
-
-
-def _columns(run, topics):
-    """Per-step columns of ``run``'s bag without log times (the compositions' differ only in
-    when a message arrived, never in its stamp)."""
-    cols = run.columns(list(topics))
-    for c in cols.values():
-        c.pop("log_time", None)
-    return cols
 
 
 def test_one_process_bag_equals_per_node_bag(ulpes_run):
@@ -32,21 +25,7 @@ def test_one_process_bag_equals_per_node_bag(ulpes_run):
                                             composition=composition, timeout=240)
         assert run.exit_code == 0, run.output
         assert not _graph_processes(run.folder)
-    one = _columns(runs["one-process"], PER_STEP)
-    per = _columns(runs["per-node"], PER_STEP)
-    for topic in PER_STEP:
-        a, b = one[topic], per[topic]
-        assert a and b, f"{topic} missing"
-        assert sorted(a) == sorted(b), topic
-        n = len(next(iter(a.values())))
-        assert n >= 2000, f"{topic}: {n} messages"
-        for field in a:
-            x, y = a[field], b[field]
-            assert len(x) == len(y), f"{topic}: {len(x)} vs {len(y)} messages"
-            if x.dtype.kind == "f":
-                assert np.array_equal(x, y, equal_nan=True), f"{topic}.{field} differs"
-            else:
-                assert list(x) == list(y), f"{topic}.{field} differs"
+    assert_same_steps(runs["one-process"], runs["per-node"], PER_STEP, min_messages=2000)
     summary = runs["one-process"].summary
     assert summary["composition"] == "one-process" and summary["status"] == "ok"
     assert summary["metrics"]["deadline_misses"] == 0
@@ -181,7 +160,7 @@ def test_an_outside_publisher_on_a_recorded_topic_is_in_the_one_process_bag(proc
     assert run.exit_code == 130, run.output
     graph_log = (run.folder / "logs" / "graph.log").read_text()
     assert "/ulpes/inner/state: a publisher outside this process" in graph_log
-    cols = _columns(run, ["/ulpes/inner/state", "/ulpes/exo/joint_states", "/outside/notes"])
+    cols = step_columns(run, ["/ulpes/inner/state", "/ulpes/exo/joint_states", "/outside/notes"])
     stamps = cols["/ulpes/inner/state"]["header.stamp"]
     laws = list(cols["/ulpes/inner/state"]["law"])
     outside = [s for s, law in zip(stamps, laws, strict=True) if law == "outside"]

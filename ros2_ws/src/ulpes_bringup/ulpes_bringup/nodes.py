@@ -91,19 +91,27 @@ def graph_command(nodes, params_file: str | Path | None = None,
 
 
 def process_plan(composition: str, params_file, record: bool,
-                 recorder_in_graph: bool = RECORDER_IN_GRAPH) -> list[tuple[str, list[str]]]:
+                 recorder_in_graph: bool = RECORDER_IN_GRAPH,
+                 nodes=None) -> list[tuple[str, list[str]]]:
     """[(process name, argv)] in start order: the recorder (when recording and not hosted)
-    first, the plant last (per-node) or the one-process graph last."""
+    first, the plant last (per-node) or the one-process graph last. ``nodes``: only these of
+    the graph's nodes (a run split across hosts, ``run_sim --nodes``); None: all of them."""
     if composition not in COMPOSITIONS:
         raise ValueError(f"composition {composition!r}: one of {COMPOSITIONS}")
+    here = set(NODE_ORDER if nodes is None else nodes)
+    unknown = here - set(NODE_ORDER)
+    if unknown:
+        raise ValueError(f"unknown node(s) {sorted(unknown)}: known {', '.join(NODE_ORDER)}")
+    if not record:
+        here.discard("recorder")
     if composition == "per-node":
-        return [(n, node_command(n, params_file)) for n in NODE_ORDER
-                if record or n != "recorder"]
+        return [(n, node_command(n, params_file)) for n in NODE_ORDER if n in here]
     plan = []
-    hosted = list(GRAPH_NODES)
-    if record and recorder_in_graph:
+    hosted = [n for n in GRAPH_NODES if n in here]
+    if "recorder" in here and recorder_in_graph and hosted:
         hosted.insert(0, "recorder")
-    elif record:
+    elif "recorder" in here:
         plan.append(("recorder", node_command("recorder", params_file)))
-    plan.append((GRAPH_PROCESS, graph_command(hosted, params_file)))
+    if hosted:
+        plan.append((GRAPH_PROCESS, graph_command(hosted, params_file)))
     return plan

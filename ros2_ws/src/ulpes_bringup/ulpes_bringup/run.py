@@ -13,12 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-from ulpes_bringup import domains
+from ulpes_bringup import domains, hosts
 from ulpes_bringup.nodes import (
     COMPOSITIONS,
     DEFAULT_COMPOSITION,
     GRAPH_NODES,
     GRAPH_PROCESS,
+    NODE_ORDER,
     RECORDER_IN_GRAPH,
     node_command,
     process_plan,
@@ -128,7 +129,58 @@ def parse_args(argv=None):
                          "WebSocket server on ws://localhost:PORT, default 8765)")
     ap.add_argument("--startup-timeout", type=float, default=60.0,
                     help="wall seconds allowed for the nodes to come up")
+    split = ap.add_argument_group("across hosts (README, Across hosts)")
+    split.add_argument("--nodes", default=None, metavar="N1,N2",
+                       help="start only these nodes here (of " + ", ".join(NODE_ORDER) + "; "
+                            "default: all); the plant's host waits for the others, started on "
+                            "other hosts with --join. Needs --domain N (the same on every "
+                            "host) or --discovery server=ADDR")
+    split.add_argument("--join", action="store_true",
+                       help="join the run of another host (the plant's): start --nodes "
+                            "(default outer_loop,inner_loop) with the same scenario, overlays "
+                            "and seed, nothing else; ends when that host's run ends or it has "
+                            "been silent longer than the plant's command.timeout + "
+                            f"{JOIN_LINK_MARGIN:g} s")
+    split.add_argument("--discovery", default=None, metavar="SPEC",
+                       help="how the hosts find each other: localhost (default; one host), "
+                            "subnet (multicast on the local network), peers=ADDR[,ADDR] "
+                            "(unicast to those hosts), server=ADDR[:PORT] (a Fast DDS "
+                            "discovery server, started here when ADDR is this host's); "
+                            f"default ${hosts.DISCOVERY_ENV}, else localhost")
     return ap.parse_args(argv)
+
+
+#: A joined host gives up on the plant's host after the plant's command.timeout plus this
+#: (wall s) of silence: by then the plant has missed a command and stopped.
+JOIN_LINK_MARGIN = 2.0
+#: The plant's host waits at most this (wall s) for joined hosts to stop their nodes (their
+#: last answers reach the recorder) before it stops its own.
+JOIN_STOP_WAIT = 15.0
+#: Nodes that run only on the plant's host (the recorder writes the bag the summary is read
+#: from), and what --join starts by default.
+PLANT_HOST_NODES = ("plant", "recorder")
+JOIN_DEFAULT_NODES = ("outer_loop", "inner_loop")
+
+
+def local_nodes(args) -> tuple[list[str], str | None]:
+    """(the graph's nodes this run_sim starts, an error or None): ``--nodes`` (default all;
+    ``--join``: the controllers), without the recorder under ``--no-record``."""
+    if args.nodes is None:
+        chosen = list(JOIN_DEFAULT_NODES if args.join else NODE_ORDER)
+    else:
+        chosen = [n.strip() for n in args.nodes.split(",") if n.strip()]
+    unknown = [n for n in chosen if n not in NODE_ORDER]
+    if unknown or not chosen:
+        return [], f"--nodes {args.nodes!r}: unknown {unknown}; choose from {', '.join(NODE_ORDER)}"
+    if args.join and any(n in PLANT_HOST_NODES for n in chosen):
+        return [], ("--join starts controllers only: the plant and the recorder run on the host "
+                    "that runs run_sim without --join")
+    if not args.join and "plant" not in chosen:
+        return [], ("--nodes without the plant: start the plant's host with --nodes "
+                    "plant[,recorder,...] and the others with --join")
+    if args.no_record:
+        chosen = [n for n in chosen if n != "recorder"]
+    return [n for n in NODE_ORDER if n in chosen], None
 
 
 def build_scenario(args, repo: Path):
@@ -199,15 +251,15 @@ def apply_run_settings(values: dict, args, out: Path, scenario_name: str,
         rec["live.port"] = args.live  # the live view served by the recorder (live_node)
 
 
-def graph_environment(base: dict, domain: int, out: Path) -> dict:
-    """The environment of the graph's processes: the run's ROS domain, discovery on this host
-    only, unbuffered uncoloured logs, and the folder where each node reports how it ended."""
+def graph_environment(base: dict, domain: int, out: Path,
+                      discovery: hosts.Discovery | None = None) -> dict:
+    """The environment of the graph's processes: the run's ROS domain, discovery (default: on
+    this host only; ``hosts.Discovery`` for a run across hosts), unbuffered uncoloured logs,
+    and the folder where each node reports how it ended."""
     from ulpes_common.outcome import OUTCOME_DIR_ENV
 
-    env = dict(base)
+    env = (discovery or hosts.Discovery()).environment(base)
     env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     # Unbuffered: log lines reach us (and the progress bar) at once.
     env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
@@ -239,6 +291,7 @@ def finish_summary(summary: dict, out: Path, plots: bool) -> dict:
         try:
             from ulpes_record.metrics import compute_metrics
             summary["metrics"] = compute_metrics(bag)
+            summary.update(stall_counts(bag))
         except Exception as exc:  # a broken bag must not hide the run's own status
             summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
         if plots:
@@ -250,6 +303,20 @@ def finish_summary(summary: dict, out: Path, plots: bool) -> dict:
         summary["bag"] = str(bag)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
     return summary
+
+
+def stall_counts(bag: Path) -> dict:
+    """Lock-step waits for a command longer than the plant's ``command.stall_after`` (a link
+    or node that stalled but came back before ``command.timeout``): ``stalls`` and
+    ``longest_command_wait_s`` from the plant's last /diagnostics. Wall-clock facts, so they are
+    the summary's, not ``metrics`` (a function of the messages only)."""
+    from ulpes_record.bag_reader import open_bag
+    from ulpes_record.metrics import plant_diagnostics
+
+    diag = plant_diagnostics(open_bag(bag)) or {}
+    if "stalls" not in diag:
+        return {}
+    return {"stalls": diag["stalls"], "longest_command_wait_s": diag.get("longest_wait")}
 
 
 def process_outcome(name: str, node: NodeProcess, log_dir: Path) -> tuple[str, str, str]:
@@ -275,9 +342,21 @@ def main(argv=None, repo: Path | None = None) -> int:
     """run_sim's command line; ``repo`` holds ``scenarios/`` and the default ``runs/``."""
     from ulpes_bringup.scenario import ScenarioError
     from ulpes_bringup.validate import model_differences
+    from ulpes_common.outcome import EXIT_DEADLINE
 
     repo = Path(repo or Path.cwd())
     args = parse_args(argv)
+    here, refusal = local_nodes(args)
+    try:
+        discovery = hosts.parse_discovery(args.discovery)
+    except hosts.DiscoveryError as exc:
+        discovery, refusal = hosts.Discovery(), refusal or str(exc)
+    whole = [n for n in NODE_ORDER if not (args.no_record and n == "recorder")]
+    split = args.join or set(here) != set(whole)
+    refusal = refusal or hosts.split_refusal(split, args.domain, discovery)
+    if refusal:
+        print(f"run_sim: {refusal}; nothing was started", file=sys.stderr)
+        return 2
     try:
         scenario = build_scenario(args, repo)
     except ScenarioError as exc:
@@ -292,16 +371,25 @@ def main(argv=None, repo: Path | None = None) -> int:
     law = scenario.get("inner_loop", "law", "uptac")
     args.law = law
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = (args.out or repo / "runs" / f"{args.scenario_name}-{law}-{stamp}").resolve()
+    suffix = "-join" if args.join else ""
+    out = (args.out or repo / "runs" / f"{args.scenario_name}-{law}-{stamp}{suffix}").resolve()
     if (out / "bag").exists():
         print(f"run_sim: {out / 'bag'} already exists; choose another --out", file=sys.stderr)
         return 2
     (out / "logs").mkdir(parents=True, exist_ok=True)
     before = {node: dict(params) for node, params in scenario.values.items()}
+    # Split or not, every host computes the gates for the whole graph: the same params.yaml.
     apply_run_settings(scenario.values, args, out, args.scenario_name)
     overridden = [f"{node}.{name}" for (node, name), where in scenario.origin.items()
                   if node in before and name in before[node]
                   and scenario.values.get(node, {}).get(name) != before[node][name]]
+    split_notice = None
+    if split and ("plant", "command.on_timeout") not in scenario.origin:
+        # Across a link, a missed command means a lost host: end there, named, not after
+        # command.timeout per step for the rest of the run.
+        scenario.values["plant"]["command.on_timeout"] = "stop"
+        split_notice = ("plant.command.on_timeout = stop (a split run ends at the first "
+                        "missed command; --set plant.command.on_timeout=continue to go on)")
     params_file = scenario.write(out / "params.yaml")
     duration = scenario.get("plant", "duration", 40.0)
 
@@ -311,20 +399,25 @@ def main(argv=None, repo: Path | None = None) -> int:
     except (domains.NoFreeDomain, ValueError) as exc:
         raise SystemExit(f"run_sim: {exc}") from None
     domain = reservation.domain
-    env = graph_environment(os.environ, domain, out)
+    env = graph_environment(os.environ, domain, out, discovery)
 
     extra = "".join(f" + {p}" for p in args.params) + "".join(f" --set {s}" for s in args.sets)
     print(f"run_sim: scenario {args.scenario_name} ({scen_file}{extra}), law {law}, "
           f"{duration:g} s sim, ROS_DOMAIN_ID {domain}\nrun_sim: run folder {out}", flush=True)
+    if split or discovery.beyond_localhost:
+        print(f"run_sim: {'joining a run split across hosts' if args.join else 'split run'}: "
+              f"here {', '.join(here)}; discovery {discovery}", flush=True)
     if overridden:
         print("run_sim: notice: run_sim sets these itself (the given values are not used): "
               + ", ".join(sorted(overridden)), flush=True)
+    if split_notice:
+        print(f"run_sim: notice: {split_notice}", flush=True)
     differences = model_differences(scenario.values)
     if differences:
         print("run_sim: notice: the controllers' model differs from the plant: "
               + "; ".join(differences), flush=True)
     nodes: dict[str, NodeProcess] = {}
-    progress = Progress(duration or None, enabled=not args.quiet)
+    progress = Progress(duration or None, enabled=not args.quiet and not args.join)
     interrupted = {"value": False}
 
     def on_signal(signum, frame):
@@ -337,18 +430,28 @@ def main(argv=None, repo: Path | None = None) -> int:
     t_wall0 = time.monotonic()
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
+    link = None
+    this_host = hosts.host_info(here, "joined" if args.join else "plant host")
+    link_timeout = float(scenario.get("plant", "command.timeout", 2.0)) + JOIN_LINK_MARGIN
 
     def first_dead():
         """A node that stopped when it should not have: (name, exit code); the plant may end by
         itself (duration reached)."""
         for name, p in nodes.items():
             code = p.poll()
-            if code is None or (name in ("plant", GRAPH_PROCESS) and code == 0):
+            if code is None or (name in ("plant", GRAPH_PROCESS) and code == 0
+                                and not args.join):
                 continue
             return name, code
         return None
 
     try:
+        if discovery.serves_here():
+            nodes["discovery_server"] = NodeProcess("discovery_server",
+                                                    discovery.server_command(), env, out / "logs")
+        if split:
+            _use_graph_environment(env)  # this process's own participant (HostLink)
+            link = hosts.HostLink(this_host, domain)
         if args.live is not None and args.no_record:  # not waited for: nothing depends on it
             nodes["live"] = NodeProcess("live", node_command("live", params_file,
                                                              ["-p", f"live.port:={args.live}"]),
@@ -357,7 +460,7 @@ def main(argv=None, repo: Path | None = None) -> int:
             print(f"run_sim: live view on ws://localhost:{args.live} (Foxglove: Open connection"
                   " → Foxglove WebSocket; layout docs/foxglove/ulpes.json)", flush=True)
         for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
-                                        RECORDER_IN_GRAPH):
+                                        RECORDER_IN_GRAPH, nodes=here):
             nodes[name] = NodeProcess(name, argv_, env, out / "logs")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
@@ -380,10 +483,11 @@ def main(argv=None, repo: Path | None = None) -> int:
             if "run finished" in line:
                 plant_summary["line"] = line.strip()
         main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
-        if main_process in nodes:
+        if main_process in nodes and not args.join:
             nodes[main_process].watchers.append(watch_plant)
 
         last_mem = 0.0
+        joined = None
         while failure is None and not interrupted["value"]:
             if time.monotonic() - last_mem > 1.0:
                 last_mem = time.monotonic()
@@ -399,27 +503,59 @@ def main(argv=None, repo: Path | None = None) -> int:
                 if kind == "diverged":
                     diverged = reason
                 else:
+                    if link is not None and code == EXIT_DEADLINE:
+                        name, reason = hosts.missing_node(reason, here, link.hosts())
                     failure = (name, reason)
                 break
-            if main_process in nodes and nodes[main_process].poll() == 0:
+            if args.join:
+                plant_host = link.host_of("plant")
+                if plant_host is not None and joined is None:
+                    joined = plant_host
+                    print(f"run_sim: joined the run of {hosts.describe_host(plant_host)}",
+                          flush=True)
+                if plant_host is None and time.monotonic() - t_wall0 > args.startup_timeout:
+                    failure = ("plant", f"no plant host heard within {args.startup_timeout:g} s "
+                               f"(discovery {discovery}, ROS_DOMAIN_ID {domain})")
+                elif plant_host is not None and plant_host.get("state") == "finished":
+                    break
+                elif plant_host is not None and plant_host["silent_s"] > link_timeout:
+                    failure = ("plant", f"{hosts.describe_host(plant_host)} has been silent for "
+                               f"{plant_host['silent_s']:.1f} s: the link to it is down or it "
+                               "stopped")
+            elif main_process in nodes and nodes[main_process].poll() == 0:
                 break
             time.sleep(0.1)
     finally:
         progress.close()
         if interrupted["value"]:
             print("run_sim: interrupted; stopping the graph", file=sys.stderr, flush=True)
+        if link is not None and not args.join:  # the joined hosts stop theirs first
+            link.set_state("finished")
+            _wait_for(lambda: all(h.get("state") == "stopped" or h["silent_s"] > 1.0
+                                  for h in link.hosts()), JOIN_STOP_WAIT, {"value": False})
         stop_all(nodes)
+        if link is not None:
+            everyone = [dict(this_host, state="this host")] + link.hosts()
+            if args.join:
+                link.set_state("stopped")
+            link.close(flush=1.0)
+        else:
+            everyone = [this_host]
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - t_wall0
+    placement = hosts.write_hosts_record(out / "hosts.json", everyone, discovery, domain)
 
     if failure:
         name, why = failure
-        proc = nodes.get(name) or nodes[main_process]  # one-process: the node's host
-        print(f"run_sim: node '{name}' failed: {why}. Its last log lines "
-              f"({proc.log_path}):", file=sys.stderr)
-        for line in proc.tail:
-            print(f"    {line}", file=sys.stderr)
+        proc = nodes.get(name) or nodes.get(main_process)  # one-process: the node's host
+        if proc is not None:
+            print(f"run_sim: node '{name}' failed: {why}. Its last log lines "
+                  f"({proc.log_path}):", file=sys.stderr)
+            for line in proc.tail:
+                print(f"    {line}", file=sys.stderr)
+        else:
+            print(f"run_sim: node '{name}' failed: {why}", file=sys.stderr)
         status = 1
     elif diverged:
         print(f"run_sim: {diverged}", file=sys.stderr)
@@ -431,6 +567,9 @@ def main(argv=None, repo: Path | None = None) -> int:
                "composition": args.composition,
                "status": run_status(failure, diverged, status == 130),
                "wall_time": round(wall, 2)}
+    if split or discovery.beyond_localhost:
+        summary["hosts"] = placement
+        summary["discovery"] = str(discovery)
     if diverged:
         summary["diverged"] = diverged
     if differences:
@@ -445,6 +584,15 @@ def main(argv=None, repo: Path | None = None) -> int:
     finish_summary(summary, out, plots=not args.no_plots and status == 0)
     _print_summary(summary)
     return status
+
+
+def _use_graph_environment(env: dict) -> None:
+    """This process's ROS variables as the graph's (rcl and Fast DDS read them at init)."""
+    for name in ("ROS_DOMAIN_ID", *hosts.DISCOVERY_VARIABLES):
+        if name in env:
+            os.environ[name] = env[name]
+        else:
+            os.environ.pop(name, None)
 
 
 def _json_default(o):
@@ -503,6 +651,8 @@ def _print_summary(summary: dict) -> None:
                            ("funnel_violations_after_settling", "funnel violations after T_d"),
                            ("cycle_durations", "cycle durations [s]"),
                            ("deadline_misses", "deadline misses"),
+                           ("stalls", "stalls (command waits)"),
+                           ("longest_command_wait_s", "longest command wait [s]"),
                            ("rejected_commands", "rejected commands"),
                            ("late_steps", "real time: late steps"),
                            ("stale_command_steps", "real time: stale commands"),
@@ -523,6 +673,8 @@ def _print_summary(summary: dict) -> None:
         if summary.get("real_time_factor") is not None:
             lines.append(f"  {'real-time factor':30s} {summary['real_time_factor']:.3g}")
     lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
+    for node, host in (summary.get("hosts") or {}).items():
+        lines.append(f"  {'ran on: ' + node:30s} {host}")
     if summary.get("peak_graph_memory_mib"):
         lines.append(f"  {'peak memory of the graph':30s} "
                      f"{summary['peak_graph_memory_mib']:.0f} MiB")

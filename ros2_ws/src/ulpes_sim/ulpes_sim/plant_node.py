@@ -59,7 +59,12 @@ NODE_PARAMS = (
               "that answered step k - d (the first d steps: the safe command); lock-step still "
               "waits for step k's command", "steps", low=0, high=10000),
     ParamSpec("command.on_timeout", "continue", "after a deadline miss: continue with the safe "
-              "command, or stop the run", choices=("continue", "stop")),
+              "command, or apply it to the missed step and stop the run",
+              choices=("continue", "stop")),
+    ParamSpec("command.stall_after", 0.1, "lock-step: a step whose command came later than this "
+              "after its state was published (a stalled link or node, shorter than "
+              "command.timeout) is counted as a stall (counters stalls, longest_wait)", "s",
+              low=0.0, low_open=True),
     ParamSpec("command.reject_above", 1e6, "a command with an effort magnitude above this is "
               "rejected as implausible (counted, safe command used); below it, it is saturated "
               "to exo.torque_limit (2.4)", "N*m", low=0.0, low_open=True),
@@ -95,6 +100,7 @@ class PlantNode(Node):
         self.executor_kind = p["executor"]
         self._mode, self._timeout, self._stop_on_miss = (p["mode"], p["command.timeout"],
                                                          p["command.on_timeout"] == "stop")
+        self._stall_after = p["command.stall_after"]
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._startup_timeout = p["startup.timeout"]
         plant_params = {s.name: p[s.name] for s in PLANT_PARAMS}
@@ -143,6 +149,9 @@ class PlantNode(Node):
         self._running = False
         self._finished = False
         self.counters = {"steps": 0, "deadline_misses": 0, "rejected_commands": 0}
+        self._end_reason = (0, "duration reached")
+        if self._mode == "lockstep":  # waits for a command longer than command.stall_after
+            self.counters.update(stalls=0, longest_wait=0.0)
         if self._mode == "realtime":
             self.counters.update(late_steps=0, stale_command_steps=0, no_command_steps=0,
                                  command_age_max=0, command_age_mean=0.0)
@@ -227,7 +236,7 @@ class PlantNode(Node):
         if self._step % self._diag_every == 0:
             self._publish_diagnostics()
         if self._end_step is not None and self._step >= self._end_step:
-            self._finish()
+            self._finish(*self._end_reason)
         else:
             self._publish_state()
             self._vis.after_step(self._step, rec, ref)  # after the state: off the critical path
@@ -308,6 +317,12 @@ class PlantNode(Node):
             return
         if self._reference is None and self._reference_publishers() > 0:
             return
+        waited = time.monotonic() - (self._deadline - self._timeout)  # since the state went out
+        if waited > self._stall_after:
+            self.counters["stalls"] += 1
+            self.counters["longest_wait"] = max(self.counters["longest_wait"], round(waited, 3))
+            self.get_logger().warning(f"stall: step {self._step} waited {waited:.3f} s for its "
+                                      "command", throttle_duration_sec=1.0)
         self._advance(self._command)
 
     def _startup_missing(self) -> list[str]:
@@ -348,9 +363,14 @@ class PlantNode(Node):
                 f"deadline miss at step {self._step} (t = {self._step * self.plant.dt:.3f} s): "
                 f"no command within {self._timeout:g} s; safe command applied",
                 throttle_duration_sec=1.0)
-            if self._stop_on_miss:
-                self._finish(code=EXIT_DEADLINE,
-                             reason="deadline miss (command.on_timeout = stop)")
+            if self._stop_on_miss:  # the safe command for the missed step, then the end
+                missing = "no command" if self._command is None else "no assist reference"
+                self._end_step = self._step + 1
+                self._end_reason = (EXIT_DEADLINE, (
+                    f"deadline miss at t = {self._step * self.plant.dt:.3f} s sim: {missing} "
+                    f"within command.timeout = {self._timeout:g} s; safe command applied, run "
+                    "stopped (command.on_timeout = stop)"))
+                self._advance(None)
                 return
             if self._reference is None:
                 self._reference_publishers.refresh()

@@ -204,3 +204,38 @@ def assert_metrics_close(run: Run, reference, rtol: float = 1e-6, atol: float = 
                              f"(run {run.folder}):\n  " + "\n  ".join(diffs[:40])
                              + (f"\n  ... and {len(diffs) - 40} more" if len(diffs) > 40
                                 else ""))
+
+
+def step_columns(run: Run, topics) -> dict:
+    """Per-step columns of ``run``'s bag without log times (two graphs of the same run differ
+    only in when a message arrived, never in its stamp or values)."""
+    cols = run.columns(list(topics))
+    for c in cols.values():
+        c.pop("log_time", None)
+    return cols
+
+
+def assert_same_steps(a: Run, b: Run, topics, min_messages: int = 1) -> None:
+    """Every message of ``topics`` in both bags is equal, field for field (floats bit for
+    bit, NaN equal to NaN), and each topic has at least ``min_messages``."""
+    import numpy as np
+
+    one, two = step_columns(a, topics), step_columns(b, topics)
+    for topic in topics:
+        x, y = one.get(topic), two.get(topic)
+        assert x and y, f"{topic} missing from {'the first' if not x else 'the second'} bag"
+        assert sorted(x) == sorted(y), f"{topic}: fields differ"
+        n = len(next(iter(x.values())))
+        assert n >= min_messages, f"{topic}: {n} messages, expected at least {min_messages}"
+        for field in x:
+            u, v = x[field], y[field]
+            assert len(u) == len(v), f"{topic}: {len(u)} vs {len(v)} messages"
+            if u.dtype.kind == "f":
+                same = np.array_equal(u, v, equal_nan=True)
+            else:
+                same = list(u) == list(v)
+            if not same:
+                i = next(i for i in range(len(u)) if not (u[i] == v[i] or (
+                    u.dtype.kind == "f" and np.isnan(u[i]) and np.isnan(v[i]))))
+                raise AssertionError(f"{topic}.{field} differs first at message {i}: "
+                                     f"{u[i]!r} vs {v[i]!r}")

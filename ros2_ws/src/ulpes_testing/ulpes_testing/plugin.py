@@ -1,5 +1,6 @@
 """The pytest plugin (entry point ``pytest11: ulpes``): fixtures ``ulpes_run``, ``ulpes_graph``,
-``ulpes_domain``, the option ``--ulpes-update-golden`` and the ``integration`` marker.
+``ulpes_domain``, ``ulpes_hosts``, the option ``--ulpes-update-golden`` and the ``integration``
+marker.
 
 Loaded in every pytest run inside the project's environment (``python3 scripts/run_tests.py``);
 ``-p no:ulpes`` turns it off. Importing it costs nothing: rclpy, the bag reader and the
@@ -82,3 +83,18 @@ def ulpes_domain():
 
     with reserve() as domain:
         yield domain
+
+
+@pytest.fixture
+def ulpes_hosts():
+    """Two "hosts" on this machine: network namespaces ``a`` and ``b`` joined by a veth pair
+    (``ulpes_testing.netns.Hosts``: ``hosts["a"].command(argv)``, ``.address``,
+    ``hosts.link_down()``/``link_up()``). Skips, saying why, where namespaces cannot be made
+    (not root, no ``ip``). Teardown kills whatever still runs in them and deletes them."""
+    from .netns import Hosts, unavailable
+
+    why = unavailable()
+    if why:
+        pytest.skip(f"no network namespaces here: {why}")
+    with Hosts.create() as hosts:
+        yield hosts

@@ -386,9 +386,10 @@ class RunFactory:
 
     def start(self, scenario=None, law=None, duration=None, seed=None, params=(), sets=(),
               composition=None, *, record=True, plots=False, out=None, cwd=None, timeout=None,
-              args=(), env=None) -> RunningRun:
+              args=(), env=None, prefix=()) -> RunningRun:
         """Start run_sim and return at once (see :class:`RunningRun`). The arguments are those
-        of :meth:`__call__`."""
+        of :meth:`__call__`, and ``prefix``: what run_sim's command line is run under, e.g.
+        ``hosts["a"].command([])`` (inside a network namespace, ``ulpes_hosts``)."""
         repo = repo_root()
         folder = Path(out) if out is not None else self._folder()
         folder = folder.resolve()
@@ -401,7 +402,7 @@ class RunFactory:
                             args=args)
         base_env = dict(os.environ if env is None else env)
         base_env.setdefault("MPLBACKEND", "Agg")
-        running = RunningRun(argv, folder, self.base, base_env, cwd=cwd,
+        running = RunningRun([*prefix, *argv], folder, self.base, base_env, cwd=cwd,
                              timeout=default_timeout(duration) if timeout is None else timeout)
         self._running.append(running)
         return running

@@ -1,0 +1,134 @@
+"""The graph split across two hosts (README, Across hosts), for real on one machine: two network
+namespaces joined by a veth pair (the ``ulpes_hosts`` fixture), the plant and the recorder in
+one (``run_sim --nodes plant,recorder``), the controllers in the other (``run_sim --join``).
+
+Lock-step over the link gives the same per-step messages as one host; a link cut longer than the
+plant's ``command.timeout`` ends both hosts' runs naming the missing node and the link, the plant
+in its safe state and the bag readable, nothing left running; a shorter cut is a counted stall."""
+import os
+
+import pytest
+
+from test_run_sim import PER_STEP
+from ulpes_testing import assert_same_steps
+from ulpes_testing.netns import UDP_ONLY
+
+pytestmark = pytest.mark.integration
+
+DURATION = 2.0
+SEED = 3
+DISCOVERY = ("subnet", "peers", "server")
+
+
+def _discovery(method: str, hosts, side: str) -> str:
+    """--discovery of host ``side`` ("a": the plant's, "b": the controllers')."""
+    other = hosts["b" if side == "a" else "a"]
+    if method == "peers":
+        return f"peers={other.address}"
+    if method == "server":  # the server on the plant's host (run_sim starts it there)
+        return f"server={hosts['a'].address}:11811"
+    return method
+
+
+def start_split(ulpes_run, hosts, domain, method: str, duration=DURATION, seed=SEED, sets=()):
+    """The plant's host (namespace a) and the controllers' (b), started at once; (main, join)."""
+    env = dict(os.environ, **UDP_ONLY)
+    common = dict(scenario="case1", law="uptac", duration=duration, seed=seed, sets=sets,
+                  env=env, timeout=120)
+    main = ulpes_run.start(**common, prefix=hosts["a"].command([]), args=[
+        "--nodes", "plant,recorder", "--domain", str(domain.id),
+        "--discovery", _discovery(method, hosts, "a")])
+    join = ulpes_run.start(**common, prefix=hosts["b"].command([]), args=[
+        "--join", "--nodes", "outer_loop,inner_loop", "--domain", str(domain.id),
+        "--discovery", _discovery(method, hosts, "b")])
+    return main, join
+
+
+@pytest.fixture(scope="module")
+def one_host(ulpes_run):
+    run = ulpes_run(scenario="case1", law="uptac", duration=DURATION, seed=SEED, timeout=120)
+    assert run.ok, run.output
+    return run
+
+
+@pytest.mark.parametrize("method", DISCOVERY)
+def test_lockstep_across_the_link_equals_one_host(ulpes_run, ulpes_hosts, ulpes_domain,
+                                                  one_host, method):
+    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, method)
+    with main, join:
+        split, joined = main.result(), join.result()
+    assert split.ok, split.output
+    assert joined.ok, joined.output
+    assert_same_steps(one_host, split, PER_STEP, min_messages=2000)
+    assert split.metrics["deadline_misses"] == 0 and split.summary["stalls"] >= 0
+    # which node ran where: the plant's host and the controllers' host, by address
+    placement = split.summary["hosts"]
+    a, b = ulpes_hosts["a"].address, ulpes_hosts["b"].address
+    assert a in placement["plant"] and a in placement["recorder"], placement
+    assert b in placement["inner_loop"] and b in placement["outer_loop"], placement
+    assert joined.summary["hosts"]["plant"] == placement["plant"]
+    assert split.summary["discovery"] == _discovery(method, ulpes_hosts, "a")
+    assert not any(ulpes_hosts.pids().values()), ulpes_hosts.pids()
+
+
+def test_a_link_cut_longer_than_the_timeout_ends_both_hosts_named(ulpes_run, ulpes_hosts,
+                                                                  ulpes_domain):
+    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, "subnet", duration=20.0,
+                             sets=["plant.command.timeout=1.0"])
+    with main, join:
+        main.wait_for_sim_time(1.0, timeout=90)
+        ulpes_hosts.link_down()
+        split, joined = main.result(), join.result()
+    assert split.exit_code == 1 and joined.exit_code == 1
+    b = ulpes_hosts["b"].address
+    status = split.status
+    assert status.startswith("failed: inner_loop: no command from it (deadline miss"), status
+    assert f"({b})" in status and "the link to it is down" in status, status
+    assert "safe command applied" in status
+    assert joined.status.startswith("failed: plant: host ") and "silent" in joined.status
+    # the plant's safe state: the missed step got zero torque, not accepted, and was the last
+    inter = split.columns("/ulpes/plant/interaction")
+    assert not inter["command_accepted"][-1] and inter["command_accepted"][:-1].all()
+    assert inter["motor_torque[0]"][-1] == 0.0 and inter["motor_torque[1]"][-1] == 0.0
+    exo = split.columns("/ulpes/exo/joint_states")
+    assert exo["header.stamp"][-1] == pytest.approx(inter["header.stamp"][-1] + 1e-3)
+    m = split.metrics
+    assert m["complete_recording"] and m["deadline_misses"] == 1, m
+    assert 1.0 <= m["duration"] < 20.0
+    assert not any(ulpes_hosts.pids().values()), ulpes_hosts.pids()
+
+
+def test_a_link_cut_shorter_than_the_timeout_is_a_counted_stall(ulpes_run, ulpes_hosts,
+                                                                ulpes_domain):
+    import time
+
+    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, "subnet", duration=3.0,
+                             sets=["plant.command.timeout=5.0"])
+    with main, join:
+        main.wait_for_sim_time(1.0, timeout=90)
+        ulpes_hosts.link_down()
+        time.sleep(1.0)  # the fault under test: the cable out for 1 s (not a wait for anything)
+        ulpes_hosts.link_up()
+        split, joined = main.result(), join.result()
+    assert split.ok, split.output
+    assert joined.ok, joined.output
+    s = split.summary
+    assert s["stalls"] >= 1 and 0.9 <= s["longest_command_wait_s"] < 5.0, s
+    assert split.metrics["deadline_misses"] == 0
+    assert split.metrics["complete_recording"] and split.metrics["duration"] == pytest.approx(3.0)
+    assert not any(ulpes_hosts.pids().values()), ulpes_hosts.pids()
+
+
+def test_real_time_mode_across_the_link_reports_stale_commands(ulpes_run, ulpes_hosts,
+                                                               ulpes_domain):
+    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, "subnet",
+                             sets=["plant.mode=realtime"])
+    with main, join:
+        split, joined = main.result(), join.result()
+    assert split.ok, split.output
+    assert joined.ok, joined.output
+    rt = split.metrics["realtime"]
+    steps = split.metrics["steps"]
+    assert steps >= 1990
+    assert 0 <= rt["stale_command_steps"] <= steps and 0 <= rt["no_command_steps"] < steps, rt
+    assert rt["command_age_max"] >= rt["command_age_mean"] >= 0, rt
