@@ -6,9 +6,12 @@ Lock-step over the link gives the same per-step messages as one host; a link cut
 plant's ``command.timeout`` ends both hosts' runs naming the missing node and the link, the plant
 in its safe state and the bag readable, nothing left running; a shorter cut is a counted stall."""
 import os
+import subprocess
+import sys
 
 import pytest
 
+from conftest import REPO
 from test_run_sim import PER_STEP
 from ulpes_testing import assert_same_steps
 from ulpes_testing.netns import UDP_ONLY
@@ -132,3 +135,14 @@ def test_real_time_mode_across_the_link_reports_stale_commands(ulpes_run, ulpes_
     assert steps >= 1990
     assert 0 <= rt["stale_command_steps"] <= steps and 0 <= rt["no_command_steps"] < steps, rt
     assert rt["command_age_max"] >= rt["command_age_mean"] >= 0, rt
+
+
+@pytest.mark.parametrize("args", [["--nodes", "plant,recorder", "--discovery", "subnet"],
+                                  ["--join", "--discovery", "peers=10.0.0.1"]])
+def test_a_split_run_without_an_explicit_domain_is_refused(tmp_path, args):
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, str(REPO / "scripts" / "run_sim.py"), "--out",
+                           str(out), *args], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "needs the same --domain N on every host" in done.stderr, done.stderr
+    assert "nothing was started" in done.stderr and not out.exists()
