@@ -8,6 +8,7 @@ in its safe state and the bag readable, nothing left running; a shorter cut is a
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -47,6 +48,20 @@ def start_split(ulpes_run, hosts, domain, method: str, duration=DURATION, seed=S
     return main, join
 
 
+def run_with_a_cut(ulpes_run, hosts, domain, duration, timeout, outage=None):
+    """A split run whose link is cut at 1 s of sim time, for ``outage`` wall seconds (None: for
+    good); (the plant host's Run, the joined host's Run)."""
+    main, join = start_split(ulpes_run, hosts, domain, "subnet", duration=duration,
+                             sets=[f"plant.command.timeout={timeout}"])
+    with main, join:
+        main.wait_for_sim_time(1.0, timeout=90)
+        hosts.link_down()
+        if outage is not None:
+            time.sleep(outage)  # the fault under test: the cable out that long (not a wait)
+            hosts.link_up()
+        return main.result(), join.result()
+
+
 @pytest.fixture(scope="module")
 def one_host(ulpes_run):
     run = ulpes_run(scenario="case1", law="uptac", duration=DURATION, seed=SEED, timeout=120)
@@ -76,12 +91,8 @@ def test_lockstep_across_the_link_equals_one_host(ulpes_run, ulpes_hosts, ulpes_
 
 def test_a_link_cut_longer_than_the_timeout_ends_both_hosts_named(ulpes_run, ulpes_hosts,
                                                                   ulpes_domain):
-    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, "subnet", duration=20.0,
-                             sets=["plant.command.timeout=1.0"])
-    with main, join:
-        main.wait_for_sim_time(1.0, timeout=90)
-        ulpes_hosts.link_down()
-        split, joined = main.result(), join.result()
+    split, joined = run_with_a_cut(ulpes_run, ulpes_hosts, ulpes_domain, duration=20.0,
+                                   timeout=1.0)
     assert split.exit_code == 1 and joined.exit_code == 1
     b = ulpes_hosts["b"].address
     status = split.status
@@ -103,16 +114,8 @@ def test_a_link_cut_longer_than_the_timeout_ends_both_hosts_named(ulpes_run, ulp
 
 def test_a_link_cut_shorter_than_the_timeout_is_a_counted_stall(ulpes_run, ulpes_hosts,
                                                                 ulpes_domain):
-    import time
-
-    main, join = start_split(ulpes_run, ulpes_hosts, ulpes_domain, "subnet", duration=3.0,
-                             sets=["plant.command.timeout=5.0"])
-    with main, join:
-        main.wait_for_sim_time(1.0, timeout=90)
-        ulpes_hosts.link_down()
-        time.sleep(1.0)  # the fault under test: the cable out for 1 s (not a wait for anything)
-        ulpes_hosts.link_up()
-        split, joined = main.result(), join.result()
+    split, joined = run_with_a_cut(ulpes_run, ulpes_hosts, ulpes_domain, duration=3.0,
+                                   timeout=5.0, outage=1.0)
     assert split.ok, split.output
     assert joined.ok, joined.output
     s = split.summary
