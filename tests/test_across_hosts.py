@@ -14,7 +14,7 @@ import pytest
 
 from conftest import REPO
 from test_run_sim import PER_STEP
-from ulpes_testing import assert_same_steps
+from ulpes_testing import assert_metrics_close, assert_same_steps
 from ulpes_testing.netns import UDP_ONLY
 
 pytestmark = pytest.mark.integration
@@ -78,6 +78,7 @@ def test_lockstep_across_the_link_equals_one_host(ulpes_run, ulpes_hosts, ulpes_
     assert split.ok, split.output
     assert joined.ok, joined.output
     assert_same_steps(one_host, split, PER_STEP, min_messages=2000)
+    assert_metrics_close(split, one_host, rtol=0.0)  # message counts too: nothing lost
     assert split.metrics["deadline_misses"] == 0 and split.summary["stalls"] >= 0
     # which node ran where: the plant's host and the controllers' host, by address
     placement = split.summary["hosts"]

@@ -113,3 +113,9 @@ def test_the_hosts_record_says_which_node_ran_where(tmp_path):
     record = json.loads((tmp_path / "hosts.json").read_text())
     assert record["ros_domain_id"] == 42 and record["discovery"] == "peers=10.0.0.2"
     assert record["nodes"]["inner_loop"]["role"] == "joined"
+
+
+def test_the_announcements_are_not_counted_as_the_runs_messages():
+    from ulpes_record.metrics import UNSTEADY_TOPICS
+
+    assert hosts.HOSTS_TOPIC in UNSTEADY_TOPICS  # wall-clock driven: metrics stay comparable

@@ -55,8 +55,10 @@ _DIAG_KEYS = ("steps", "deadline_misses", "rejected_commands", "saturation_shoul
 REALTIME_KEYS = ("late_steps", "stale_command_steps", "command_age_max", "command_age_mean",
                  "no_command_steps")
 
-#: Left out of ``message_counts``: their counts depend on logging and discovery, not on the run.
-UNSTEADY_TOPICS = (graph.ROSOUT, "/parameter_events", "/ulpes/recorder/ready")
+#: Left out of ``message_counts``: their counts depend on logging and discovery, not on the run
+#: (``/ulpes/run/hosts``: run_sim's host announcements in a run split across hosts, every
+#: 0.25 s wall; ``ulpes_bringup.hosts.HOSTS_TOPIC``, which ulpes_record cannot import).
+UNSTEADY_TOPICS = (graph.ROSOUT, "/parameter_events", "/ulpes/recorder/ready", "/ulpes/run/hosts")
 
 METRIC_TOPICS = (graph.INNER_STATE, graph.ASSIST_REFERENCE, graph.INTERACTION,
                  graph.CYCLE_REPORT)

@@ -295,8 +295,9 @@ class Recorder(Node):
         rec.qos = qos
         record = self._on_bytes(rec)
         callback = record
-        if rec.tapped:
-            # Ours are tapped already; the subscription is for the others'. It gets ours too
+        if rec.tapped and graph.local_publishers(rec.topic):
+            # (None of ours, e.g. the outer loop on another host: transient-local as usual, or
+            # its latched start-up message would be lost.) Ours are tapped already; the subscription is for the others'. It gets ours too
             # (rclpy 7.1.6's EventsExecutor cannot give the publisher's GID: SystemError), so
             # each payload of ours is dropped once when its copy arrives. Volatile: a replay of
             # our writers' history would arrive long after its payloads were counted.
@@ -357,7 +358,7 @@ class Recorder(Node):
         if not profiles:
             return
         wanted = requested_qos(profiles)
-        if rec.tapped:  # see _subscribe
+        if rec.tapped and graph.local_publishers(rec.topic):  # see _subscribe
             wanted.durability = DurabilityPolicy.VOLATILE
         if (wanted.reliability, wanted.durability) != (rec.qos.reliability, rec.qos.durability):
             self.get_logger().info(
