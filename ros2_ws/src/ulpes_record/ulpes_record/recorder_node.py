@@ -295,9 +295,10 @@ class Recorder(Node):
         rec.qos = qos
         record = self._on_bytes(rec)
         callback = record
+        # Tapped but none of ours publish it (the outer loop on another host): transient-local
+        # as for any topic, or its latched start-up message would be lost.
         if rec.tapped and graph.local_publishers(rec.topic):
-            # (None of ours, e.g. the outer loop on another host: transient-local as usual, or
-            # its latched start-up message would be lost.) Ours are tapped already; the subscription is for the others'. It gets ours too
+            # Ours are tapped already; the subscription is for the others'. It gets ours too
             # (rclpy 7.1.6's EventsExecutor cannot give the publisher's GID: SystemError), so
             # each payload of ours is dropped once when its copy arrives. Volatile: a replay of
             # our writers' history would arrive long after its payloads were counted.
