@@ -249,10 +249,12 @@ class HostLink:
             except Exception:  # context shut down under us at close
                 return
 
-    def set_state(self, state: str) -> None:
-        """``running`` or ``finished`` (the plant's host says so as its run ends)."""
+    def set_state(self, state: str, **extra) -> None:
+        """``running``, ``finished`` (the plant's host, as its run ends, with ``status``: its
+        summary's) or ``stopped`` (a joined host, once its nodes have stopped)."""
         with self._lock:
             self.info["state"] = state
+            self.info.update(extra)
         self._announce()
 
     def hosts(self) -> list[dict]:

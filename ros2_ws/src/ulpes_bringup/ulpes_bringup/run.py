@@ -517,6 +517,9 @@ def main(argv=None, repo: Path | None = None) -> int:
                     failure = ("plant", f"no plant host heard within {args.startup_timeout:g} s "
                                f"(discovery {discovery}, ROS_DOMAIN_ID {domain})")
                 elif plant_host is not None and plant_host.get("state") == "finished":
+                    ended = plant_host.get("status", "ok")
+                    if ended != "ok":
+                        failure = ("plant", f"the plant's host ended the run: {ended}")
                     break
                 elif plant_host is not None and plant_host["silent_s"] > link_timeout:
                     failure = ("plant", f"{hosts.describe_host(plant_host)} has been silent for "
@@ -530,7 +533,8 @@ def main(argv=None, repo: Path | None = None) -> int:
         if interrupted["value"]:
             print("run_sim: interrupted; stopping the graph", file=sys.stderr, flush=True)
         if link is not None and not args.join:  # the joined hosts stop theirs first
-            link.set_state("finished")
+            link.set_state("finished", status=run_status(failure, diverged,
+                                                         interrupted["value"]))
             _wait_for(lambda: all(h.get("state") == "stopped" or h["silent_s"] > 1.0
                                   for h in link.hosts()), JOIN_STOP_WAIT, {"value": False})
         stop_all(nodes)
