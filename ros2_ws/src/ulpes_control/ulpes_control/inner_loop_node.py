@@ -16,6 +16,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ulpes_common import cdr_messages, topics, wire
+from ulpes_common.first_answer import FirstAnswerGate
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
@@ -74,6 +75,7 @@ class InnerLoopNode(Node):
         self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND)
         self._writers = {topics.TORQUE_COMMAND: self._pub_command,
                          topics.INNER_STATE: self._pub_state}
+        self._first_answer = FirstAnswerGate(self, self._writers)
         # Until the first answer: retry while the start-up condition is not met (no input
         # arrives meanwhile: the plant waits for our answer).
         self._startup_retry = self.create_timer(
@@ -102,7 +104,7 @@ class InnerLoopNode(Node):
             elif self.count_publishers(t) == 0:
                 return False
         return (self._pub_command.get_subscription_count() > 0
-                and not topics.unmatched_readers(self, self._writers))
+                and not self._first_answer.missing())
 
     def _retry_start(self) -> None:
         if self._started:

@@ -13,6 +13,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from ulpes_common import cdr_messages, topics, wire
+from ulpes_common.first_answer import FirstAnswerGate
 from ulpes_common.lockstep import CachedCount, StampInbox
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
@@ -51,6 +52,7 @@ class OuterLoopNode(Node):
         self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE)
         self._writers = {topics.ASSIST_REFERENCE: self._pub_reference,
                          topics.CYCLE_REPORT: self._pub_cycle}
+        self._first_answer = FirstAnswerGate(self, self._writers)
         # Before the first answer our writers must match every reader (volatile readers get
         # nothing published earlier); retried here since no input arrives meanwhile.
         self._startup_retry = self.create_timer(
@@ -90,7 +92,7 @@ class OuterLoopNode(Node):
         patient = self._inbox.get("patient", stamp)
         if patient is None:
             return False
-        if self._last_answered is None and topics.unmatched_readers(self, self._writers):
+        if self._last_answered is None and self._first_answer.missing():
             return False  # first answer: wait until every reader is matched (_retry_start)
         if self._last_answered is not None:
             previous = self._inbox.get("interaction", self._last_answered)
