@@ -4,6 +4,7 @@
     python3 scripts/run_sim.py [--scenario case1|case2i|case2ii|case3|FILE.yaml] [--law NAME]
                                [--params FILE ...] [--set NODE.PARAM=VALUE ...]
                                [--duration 40] [--seed 0] [--out DIR] [--gui] [--no-record]
+                               [--nodes N1,N2 | --join] [--domain N] [--discovery SPEC]
 
 The parameters (scenario, overlays, --set, defaults) are checked against every node's declared
 schema before anything starts: every error is listed with file, line and key (exit status 2).
@@ -16,7 +17,12 @@ every node down. Ctrl-C or a node that dies or raises stops the whole graph (the
 with its own message and last log lines; exit status 1; 3 when the plant's divergence guard
 stopped the run). Writes
 into the run folder: ``params.yaml`` (the effective parameters), ``bag/`` (rosbag2-style MCAP),
-``logs/<node>.log``, ``summary.json`` and ``plots/*.png``.
+``logs/<node>.log``, ``summary.json``, ``hosts.json`` and ``plots/*.png``.
+
+Across hosts (README, "Across hosts"): ``--nodes plant,recorder`` starts only those here and waits
+for the others, which another computer starts with ``--join`` (the same scenario, overlays and
+seed); ``--discovery subnet|peers=ADDR|server=ADDR`` lets the hosts find each other, and
+``--domain N`` (the same on both) is required unless discovery is a server.
 """
 from __future__ import annotations
 
