@@ -150,3 +150,32 @@ def test_a_split_run_without_an_explicit_domain_is_refused(tmp_path, args):
     assert done.returncode == 2, done.stderr
     assert "needs the same --domain N on every host" in done.stderr, done.stderr
     assert "nothing was started" in done.stderr and not out.exists()
+
+
+def test_nodes_started_by_hand_from_the_run_folder_join_a_split_run(ulpes_run, ulpes_domain,
+                                                                     processes, one_host,
+                                                                     tmp_path):
+    """The plant's host with --nodes plant,recorder; the controllers by start_node.py with the
+    run folder's params.yaml (here on the same host, localhost discovery): the same steps."""
+    import signal
+
+    main = ulpes_run.start(scenario="case1", law="uptac", duration=DURATION, seed=SEED,
+                           timeout=120, args=["--nodes", "plant,recorder",
+                                              "--domain", str(ulpes_domain.id)])
+    params = main.folder / "params.yaml"
+    with main:
+        main.wait_for_log("plant", "waiting for publishers", timeout=90)  # params.yaml written
+        nodes = [processes.start([sys.executable, str(REPO / "scripts" / "start_node.py"), name,
+                                  "--params-file", str(params), "--domain", str(ulpes_domain.id),
+                                  "--discovery", "localhost"], env=dict(os.environ),
+                                 stdout=open(tmp_path / f"{name}.log", "w"))
+                 for name in ("outer_loop", "inner_loop")]
+        split = main.result()
+    assert split.ok, split.output
+    assert_same_steps(one_host, split, PER_STEP, min_messages=2000)
+    hosts = split.summary["hosts"]
+    assert set(hosts) == {"plant", "recorder"}, hosts  # nodes started by hand are not announced
+    for node in nodes:  # they run until told to stop, as any ROS node
+        assert node.poll() is None
+        node.send_signal(signal.SIGINT)
+        assert node.wait(timeout=30) == 0
