@@ -39,11 +39,16 @@ def start_split(ulpes_run, hosts, domain, method: str, duration=DURATION, seed=S
     env = dict(os.environ, **UDP_ONLY)
     common = dict(scenario="case1", law="uptac", duration=duration, seed=seed, sets=sets,
                   env=env, timeout=120)
+    # With a discovery server no --domain: both hosts take $ROS_DOMAIN_ID (here the test's
+    # reserved one), else 0; the others need it on the command line.
+    if method == "server":
+        env["ROS_DOMAIN_ID"], given = str(domain.id), []
+    else:
+        given = ["--domain", str(domain.id)]
     main = ulpes_run.start(**common, prefix=hosts["a"].command([]), args=[
-        "--nodes", "plant,recorder", "--domain", str(domain.id),
-        "--discovery", _discovery(method, hosts, "a")])
+        "--nodes", "plant,recorder", *given, "--discovery", _discovery(method, hosts, "a")])
     join = ulpes_run.start(**common, prefix=hosts["b"].command([]), args=[
-        "--join", "--nodes", "outer_loop,inner_loop", "--domain", str(domain.id),
+        "--join", "--nodes", "outer_loop,inner_loop", *given,
         "--discovery", _discovery(method, hosts, "b")])
     return main, join
 
@@ -87,6 +92,7 @@ def test_lockstep_across_the_link_equals_one_host(ulpes_run, ulpes_hosts, ulpes_
     assert b in placement["inner_loop"] and b in placement["outer_loop"], placement
     assert joined.summary["hosts"]["plant"] == placement["plant"]
     assert split.summary["discovery"] == _discovery(method, ulpes_hosts, "a")
+    assert split.domain == joined.domain == ulpes_domain.id
     assert not any(ulpes_hosts.pids().values()), ulpes_hosts.pids()
 
 

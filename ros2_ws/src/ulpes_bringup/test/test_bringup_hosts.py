@@ -119,3 +119,11 @@ def test_the_announcements_are_not_counted_as_the_runs_messages():
     from ulpes_record.metrics import UNSTEADY_TOPICS
 
     assert hosts.HOSTS_TOPIC in UNSTEADY_TOPICS  # wall-clock driven: metrics stay comparable
+
+
+def test_a_split_run_with_a_server_and_no_domain_uses_the_same_one_on_every_host():
+    server, subnet = hosts.parse_discovery("server=10.0.0.1"), hosts.parse_discovery("subnet")
+    assert hosts.split_domain(None, server, {}) == 0
+    assert hosts.split_domain(None, server, {"ROS_DOMAIN_ID": "17"}) == 17
+    assert hosts.split_domain(42, server, {"ROS_DOMAIN_ID": "17"}) == 42
+    assert hosts.split_domain(None, subnet, {"ROS_DOMAIN_ID": "17"}) is None

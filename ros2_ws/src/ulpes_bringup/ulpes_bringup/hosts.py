@@ -147,6 +147,17 @@ def split_refusal(split: bool, explicit_domain: int | None, discovery: Discovery
     return None
 
 
+def split_domain(explicit: int | None, discovery: Discovery, environ=None) -> int | None:
+    """The domain of a split run: ``--domain N``; with a discovery server and no ``--domain``,
+    ``$ROS_DOMAIN_ID`` else 0, which every host computes alike (the ID must be the same on all
+    hosts even then: participants a server introduced but on different IDs exchange no data,
+    measured); None: reserve one on this host (a run on one host)."""
+    if explicit is not None or discovery.kind != "server":
+        return explicit
+    text = (os.environ if environ is None else environ).get("ROS_DOMAIN_ID", "").strip()
+    return int(text) if text.isdigit() else 0
+
+
 def local_addresses() -> list[str]:
     """This host's IPv4 addresses (network stack of this process), loopback last."""
     import fcntl

@@ -393,8 +393,12 @@ def main(argv=None, repo: Path | None = None) -> int:
     params_file = scenario.write(out / "params.yaml")
     duration = scenario.get("plant", "duration", 40.0)
 
+    explicit_domain = hosts.split_domain(args.domain, discovery) if split else args.domain
+    if explicit_domain is not None and args.domain is None:
+        print(f"run_sim: ROS_DOMAIN_ID {explicit_domain} ($ROS_DOMAIN_ID, else 0: the same on "
+              "every host of a run with a discovery server; --domain N to choose)", flush=True)
     try:  # held until this process exits: no other run on this host gets the same ID
-        reservation = domains.domain_for_run(args.domain, args.domain_range, args.domain_wait,
+        reservation = domains.domain_for_run(explicit_domain, args.domain_range, args.domain_wait,
                                              say=lambda m: print(m, file=sys.stderr, flush=True))
     except (domains.NoFreeDomain, ValueError) as exc:
         raise SystemExit(f"run_sim: {exc}") from None
