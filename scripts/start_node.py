@@ -36,7 +36,8 @@ def main() -> int:
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID")
     parser.add_argument("--discovery", default=None, metavar="SPEC",
                         help="localhost, subnet, peers=ADDR[,ADDR] or server=ADDR[:PORT] "
-                             "(as run_sim's; default: the environment's ROS variables)")
+                             "(as run_sim's; default: $ULPES_DISCOVERY, else the environment's "
+                             "ROS variables)")
     args, rest = parser.parse_known_args()
     if args.params_file and not Path(args.params_file).is_file():
         parser.error(f"--params-file {args.params_file}: no such file")
@@ -48,8 +49,8 @@ def main() -> int:
             print(f"start_node: {exc}", file=sys.stderr)
             return 2
     env = dict(os.environ)
-    if args.discovery is not None:
-        from ulpes_bringup.hosts import DiscoveryError, parse_discovery
+    from ulpes_bringup.hosts import DISCOVERY_ENV, DiscoveryError, parse_discovery
+    if args.discovery is not None or os.environ.get(DISCOVERY_ENV):
         try:
             env = parse_discovery(args.discovery).environment(env)
         except DiscoveryError as exc:
