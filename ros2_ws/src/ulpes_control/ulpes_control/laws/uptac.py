@@ -163,8 +163,11 @@ class Uptac(ControlLaw):
         self._zeta_limit = self.params["uptac.adaptive_limit"]
         # Products the step would form anew each time (the same values: a·b is a·b).
         self._alpha = common.alpha
-        self._alpha_phi = tuple(common.alpha * phi for phi in common.phi)
-        self._half_lambda0 = tuple(0.5 * l0 for l0 in lambda0)
+        # Per joint: (slope_lower, slope_upper, lambda0, c5_inner, c1, lambda0/2, alpha·phi).
+        self._joint_constants = tuple(zip(
+            self._slope_lower, self._slope_upper, self._lambda0, self._c5_inner, self._c1,
+            (0.5 * l0 for l0 in lambda0), (common.alpha * phi for phi in common.phi),
+            strict=True))
         self._step_constants = (
             self._k_barrier, self._k_s1, self._k_lam, self._k_s2, self._k_adapt,
             self._k_comp1_s1, self._k_comp2_s1, self._k_c3, self._k_c5, self._comp1_gain,
@@ -224,14 +227,15 @@ class Uptac(ControlLaw):
         lower, upper, auxiliary = inputs.funnel_lower, inputs.funnel_upper, inputs.auxiliary
         zeta, frozen_terms, torque = self.adaptive_estimate, self._frozen, self._torque
         torques, violations, rates, gains = [], [], [], []
-        for j in range(self.joints):
+        for j, (slope_lower, slope_upper, lambda0, c5_inner, c1, half_lambda0,
+                alpha_phi) in enumerate(self._joint_constants):
             e = exo_position[j] - ref_position[j]
             e_rate = exo_velocity[j] - ref_velocity[j]
             z1 = g * e
             if z1 <= 0.0:
-                mu, slope = lower[j], self._slope_lower[j]
+                mu, slope = lower[j], slope_lower
             else:
-                mu, slope = upper[j], self._slope_upper[j]
+                mu, slope = upper[j], slope_upper
             ratio = abs(z1) / mu
             violated = ratio >= clip_ratio   # x = ratio^k >= clip, without overflow
             x = clip if violated else ratio ** k_barrier
@@ -239,19 +243,19 @@ class Uptac(ControlLaw):
             xi = 1.0 / (cos_x * cos_x)
             abs_s1 = abs(z1) ** k_s1
             lam_term = slope * abs_s1 ** k_lam
-            lam1 = self._lambda0[j] + lam_term
+            lam1 = lambda0 + lam_term
             lam1_pow = lam1 ** k_s2
             w_star = -_copysign(lam1_pow * abs_s1, z1)     # [z2*]^(sigma/r2)
             c2 = c2_gain * lam1_pow / lam1 * lam_term
             c3 = c2 * c3_ratio * (c2 * c3_base) ** k_c3
             c4 = c2 * lam1 + 1.0
-            c5 = c5_gain * c4 * (self._c5_inner[j] * c4) ** k_c5
-            lam2 = self._c1[j] + c5 + comp1_gain * c3 + self._half_lambda0[j]
+            c5 = c5_gain * c4 * (c5_inner * c4) ** k_c5
+            lam2 = c1 + c5 + comp1_gain * c3 + half_lambda0
             comp1 = comp1_gain * c2 * abs_s1 ** k_comp1_s1
             comp2 = abs_s1 ** k_comp2_s1
             base = lumped[j] - ref_acceleration[j] + zeta[j]
             frozen_terms[j] = frozen = (g, g_rate, e_rate, base, lam2, w_star, comp1, comp2,
-                                        self._alpha_phi[j], alpha_g, g_rate * e)
+                                        alpha_phi, alpha_g, g_rate * e)
             tau, s2 = torque(frozen, auxiliary[j])
             torques.append(tau)
             violations.append(violated)
