@@ -83,19 +83,14 @@ def test_tremor_off_and_per_joint():
     assert t(0.25) == pytest.approx((-0.1, 0.0))
 
 
-def test_piece_gives_the_same_floats_as_the_schedule_on_every_substep():
+def test_piece_gives_the_same_floats_as_the_schedule_inside_it():
     """The plant evaluates k_m on its substeps from ``piece``: bit for bit __call__'s values."""
     s = CapabilitySchedule(CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES)
-    dts, n, spanning = 0.00025, 4, 0
-    for k in range(-10, 30000, 7):
-        t0 = k * 0.001
-        piece = s.piece(t0, t0 + (n - 1) * dts)
-        if piece is None:
-            spanning += 1
-            assert any(t0 < knot <= t0 + (n - 1) * dts for knot in s.times)
-            continue
-        value, slope, knot = piece
-        for i in range(n):
-            t = t0 + i * dts
-            assert value + slope * (t - knot) == s(t)
-    assert s.piece(5.9995, 6.0005) is None and spanning <= 3
+    assert s.piece(-1.0)[:2] == (-math.inf, 0.0) and s.piece(30.0)[:2] == (24.0, math.inf)
+    assert s.piece(6.0)[:2] == (6.0, 24.0) and s.piece(5.99999)[:2] == (0.0, 6.0)
+    for k in range(-10, 120000, 7):
+        t = k * 0.00025
+        start, end, value, slope, knot = s.piece(t)
+        assert start <= t < end
+        assert value + slope * (t - knot) == s(t)
+        assert value + slope * (end - 1e-9 - knot) == s(end - 1e-9) or end == math.inf

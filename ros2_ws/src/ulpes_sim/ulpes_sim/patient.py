@@ -56,19 +56,18 @@ class CapabilitySchedule:
         """The (time s, k_m) knots."""
         return tuple(zip(self.times, self.values, strict=True))
 
-    def piece(self, start: float, end: float) -> tuple[float, float, float] | None:
-        """(value, slope, knot time) of the one linear piece holding k_m on [start, end] s: there
-        k_m(t) is value + slope·(t − knot time), the same float as ``__call__`` returns (outside
-        the knots slope = 0, and value + 0 is value). None when a knot lies inside (start, end].
-        For a caller that evaluates k_m many times in a short window (the plant's substeps)."""
-        i = bisect_right(self.times, start) - 1
-        if i != bisect_right(self.times, end) - 1:
-            return None
+    def piece(self, t: float) -> tuple[float, float, float, float, float]:
+        """The linear piece of k_m at ``t`` s: (start, end, value, slope, knot) such that for
+        start <= s < end, k_m(s) is value + slope·(s − knot), the same float as ``__call__``
+        returns (outside the knots slope = 0, and value + 0 is value). For a caller that
+        evaluates k_m many times in a short window (the plant's substeps)."""
+        times = self.times
+        i = bisect_right(times, t) - 1
         if i < 0:
-            return self.values[0], 0.0, start
+            return -math.inf, times[0], self.values[0], 0.0, times[0]
         if i >= len(self._slopes):
-            return self.values[-1], 0.0, start
-        return self.values[i], self._slopes[i], self.times[i]
+            return times[-1], math.inf, self.values[-1], 0.0, times[-1]
+        return times[i], times[i + 1], self.values[i], self._slopes[i], times[i]
 
     def __call__(self, t: float) -> float:
         """k_m at time ``t`` s."""

@@ -454,6 +454,7 @@ class Plant:
                                 self._exo_inertia[1] + self._armature[1], self._use_armature,
                                 cfg.gravity_in_plane)
         self._tremor = cfg.tremor if cfg.tremor.active else None  # inactive: zeros, no call
+        self._km_piece = cfg.capability.piece(0.0)
 
     def _load_arms(self, gui: bool) -> int:
         """The exoskeleton (joints 0, 1) and the patient (joints 2, 3) as one fixed-base body."""
@@ -589,10 +590,14 @@ class Plant:
         speed_limit = self._speed_limit
 
         t0, dts, substeps = self._time, self._dt_sub, self._substeps
-        # k_m on this step's substeps from its linear piece (None: a knot inside the step)
-        piece = schedule.piece(t0, t0 + (substeps - 1) * dts)
-        if piece is not None:
-            km_value, km_slope, km_knot = piece
+        # k_m on this step's substeps from its linear piece (kept while the steps stay in it);
+        # a step with a knot among its substeps calls the schedule on each.
+        t_last = t0 + (substeps - 1) * dts
+        piece_start, piece_end, km_value, km_slope, km_knot = self._km_piece
+        if not piece_start <= t0 < piece_end:
+            self._km_piece = schedule.piece(t0)
+            piece_start, piece_end, km_value, km_slope, km_knot = self._km_piece
+        in_piece = t_last < piece_end
         start = (self._qe, self._ve, self._qp, self._vp)
         (qe0, qe1), (ve0, ve1), (qp0, qp1), (vp0, vp1) = start
         r1 = r2 = 0.0
@@ -602,7 +607,7 @@ class Plant:
             # Strap (2.3): +τ_s on the patient, −τ_s on the exoskeleton.
             s1 = ks1 * (qe0 - qp0) + bs1 * (ve0 - vp0)
             s2 = ks2 * (qe1 - qp1) + bs2 * (ve1 - vp1)
-            km = schedule(t) if piece is None else km_value + km_slope * (t - km_knot)
+            km = km_value + km_slope * (t - km_knot) if in_piece else schedule(t)
             if active:  # muscle (3.3)
                 p1 = km * (kp1 * (dp0 - qp0) + bp1 * (dv0 - vp0))
                 p2 = km * (kp2 * (dp1 - qp1) + bp2 * (dv1 - vp1))
