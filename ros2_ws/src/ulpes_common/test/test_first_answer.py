@@ -53,3 +53,16 @@ def test_a_stand_in_plant_without_that_reader_waits_patience_only(monkeypatch):
 def test_topics_the_plant_does_not_read_are_not_waited_for():
     gate = first_answer.FirstAnswerGate(Node({}), {topics.INNER_STATE: Writer(0)})
     assert gate.missing() == []
+
+
+def test_a_plant_reading_in_this_process_is_not_waited_for(monkeypatch):
+    """One-process graph: the plant's reader is in-process (topics.LocalSubscription), which the
+    ROS graph never shows; the gate must not spend its PATIENCE on it."""
+    now = [0.0]
+    monkeypatch.setattr(first_answer.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(topics, "_local", None)
+    topics.enable_local_delivery(["inner_loop", "plant"])
+    plant = SimpleNamespace(get_name=lambda: "plant")
+    topics.create_graph_subscription(plant, None, topics.TORQUE_COMMAND, print, raw=True)
+    gate = first_answer.FirstAnswerGate(Node({}), {topics.TORQUE_COMMAND: Writer(1)})
+    assert gate.missing() == []

@@ -50,6 +50,8 @@ class FirstAnswerGate:
         if not self._plant_reads or time.monotonic() - self._since > PATIENCE:
             return found
         for topic in self._plant_reads:
+            if "plant" in topics.local_reader_nodes(topic):
+                continue  # the plant reads it in this process (topics.enable_local_delivery)
             if not any(i.node_name == "plant" for i in node.get_subscriptions_info_by_topic(topic)):
                 found.append(f"the plant's reader of {topic} not discovered yet")
         return found
