@@ -32,6 +32,8 @@ import numpy as np
 from ulpes_common.paramspec import ParameterError, ParamSpec, require, validate
 from ulpes_control import trajectory as traj
 
+_isfinite = math.isfinite  # bound once: called every step
+
 # Impedance (3.4) defaults: 1.25 × the patient's K_p = 85, B_p = 15.5 (docs/model.md#impedance).
 _GAMMA = 1.25
 
@@ -120,7 +122,7 @@ class InteractionAccumulator:
         """Add one step's sample; a non-finite sample is skipped and counted in ``rejected``."""
         a = abs(float(assist_torque[0])) + abs(float(assist_torque[1]))
         m = abs(float(muscle_torque[0])) + abs(float(muscle_torque[1]))
-        if not (math.isfinite(a) and math.isfinite(m)):
+        if not (_isfinite(a) and _isfinite(m)):
             self.rejected += 1
             return False
         self.sum_assist += a
@@ -229,6 +231,7 @@ class OuterLoopController:
         self._handover_time = p["handover.time"]
         self._blend = p["handover.blend"]
         self.interaction = InteractionAccumulator()
+        self._add_interaction = self.interaction.add
         self.reset()
 
     def reset(self) -> None:
@@ -245,7 +248,7 @@ class OuterLoopController:
         """Add one sample of the delivered strap torque τ_a and the voluntary muscle torque τ_p
         (N·m, [shoulder, elbow]) to the running cycle's τ̄_a. Call it with the plant's step k−1
         before update(k): the sample then belongs to the cycle that was running."""
-        self.interaction.add(assist_torque, muscle_torque)
+        self._add_interaction(assist_torque, muscle_torque)
 
     def mean_assist(self) -> float:
         """τ̄_a of the samples recorded so far in the running cycle."""
