@@ -180,13 +180,16 @@ class Uptac(ControlLaw):
         self._adaptive_rate = (0.0,) * self.joints
         self._frozen = [None] * self.joints
         self.gain_lambda2 = (0.0,) * self.joints   # last lambda2 per joint (for inspection)
+        self.last_s2 = 0.0   # s2 of the last torque_given_auxiliary
 
-    def _torque(self, frozen: tuple, q: float, velocity_change: float = 0.0
-                ) -> tuple[float, float]:
-        """tau_v of a joint at auxiliary state q (and error rate e' + velocity_change) for its
-        ``frozen`` step terms (see update); returns (tau_v, s2)."""
-        g, g_rate, e_rate, base, lam2, w_star, comp1, comp2, alpha_phi, alpha_g, g_rate_e = frozen
-        z2_over_g = e_rate + velocity_change - self._alpha * q     # z2/g_s = e' - alpha·q
+    def torque_given_auxiliary(self, joint: int, auxiliary: float,
+                               velocity_change: float = 0.0) -> float:
+        """tau_v of (3.45) for ``joint`` at q = ``auxiliary`` and error rate e' +
+        ``velocity_change``, with the joint's terms frozen by the last update (see ControlLaw);
+        its s2 is left in ``last_s2`` (update needs it for the adaptive law)."""
+        (g, g_rate, e_rate, base, lam2, w_star, comp1, comp2, alpha_phi, alpha_g,
+         g_rate_e) = self._frozen[joint]
+        z2_over_g = e_rate + velocity_change - self._alpha * auxiliary   # z2/g_s = e' - alpha·q
         z2 = g * z2_over_g
         s2 = _copysign(abs(z2) ** self._k_s2, z2) - w_star
         abs_s2 = abs(s2)
@@ -196,15 +199,10 @@ class Uptac(ControlLaw):
         else:  # floored: linear through 0, continuous at |s2| = floor
             ramp1 = s2 * self._floor_comp1
             ramp2 = s2 * self._floor_comp2
-        q_comp = (comp1 * ramp1 + comp2 * ramp2) * abs(g_rate_e + alpha_g * q)
+        q_comp = (comp1 * ramp1 + comp2 * ramp2) * abs(g_rate_e + alpha_g * auxiliary)
         drive = lam2 * _copysign(abs_s2 ** self._k_ctrl, s2) + g_rate * z2_over_g
-        tau = -self._inv_alpha * (base + alpha_phi * q + (drive + q_comp) / g)
-        return tau, s2
-
-    def torque_given_auxiliary(self, joint: int, auxiliary: float,
-                               velocity_change: float = 0.0) -> float:
-        """tau_v of (3.45) for ``joint`` at q = ``auxiliary`` (see ControlLaw)."""
-        return self._torque(self._frozen[joint], auxiliary, velocity_change)[0]
+        self.last_s2 = s2
+        return -self._inv_alpha * (base + alpha_phi * auxiliary + (drive + q_comp) / g)
 
     def update(self, inputs: LawInputs) -> LawOutput:
         """tau_v of (3.45) per joint; first advances the adaptive law (3.47) over the last dt."""
@@ -225,7 +223,8 @@ class Uptac(ControlLaw):
         ref_position, ref_velocity = inputs.reference_position, inputs.reference_velocity
         ref_acceleration, lumped = inputs.reference_acceleration, inputs.lumped_estimate
         lower, upper, auxiliary = inputs.funnel_lower, inputs.funnel_upper, inputs.auxiliary
-        zeta, frozen_terms, torque = self.adaptive_estimate, self._frozen, self._torque
+        zeta, frozen_terms, torque = (self.adaptive_estimate, self._frozen,
+                                      self.torque_given_auxiliary)
         torques, violations, rates, gains = [], [], [], []
         for j, (slope_lower, slope_upper, lambda0, c5_inner, c1, half_lambda0,
                 alpha_phi) in enumerate(self._joint_constants):
@@ -254,9 +253,10 @@ class Uptac(ControlLaw):
             comp1 = comp1_gain * c2 * abs_s1 ** k_comp1_s1
             comp2 = abs_s1 ** k_comp2_s1
             base = lumped[j] - ref_acceleration[j] + zeta[j]
-            frozen_terms[j] = frozen = (g, g_rate, e_rate, base, lam2, w_star, comp1, comp2,
-                                        alpha_phi, alpha_g, g_rate * e)
-            tau, s2 = torque(frozen, auxiliary[j])
+            frozen_terms[j] = (g, g_rate, e_rate, base, lam2, w_star, comp1, comp2, alpha_phi,
+                               alpha_g, g_rate * e)
+            tau = torque(j, auxiliary[j])
+            s2 = self.last_s2
             torques.append(tau)
             violations.append(violated)
             gains.append(lam2)
