@@ -587,6 +587,10 @@ class Plant:
         set_torques, step, get_states = (p.setJointMotorControlArray, p.stepSimulation,
                                          p.getJointStates)
         torque_mode, joints = p.TORQUE_CONTROL, self._joints
+        # Every argument positional (keywords cost pybullet's parser ~1 µs a call): target
+        # positions, velocities and gains, which TORQUE_CONTROL reads but never uses, then the
+        # forces, then the client.
+        unused = (0.0, 0.0, 0.0, 0.0)
         speed_limit = self._speed_limit
 
         t0, dts, substeps = self._time, self._dt_sub, self._substeps
@@ -636,9 +640,9 @@ class Plant:
                 det = a11 * a22 - a12 * a12
                 e1 -= j1 * (a22 * b1 - a12 * b2) / det
                 e2 -= j2 * (a11 * b2 - a12 * b1) / det
-            set_torques(body, joints, torque_mode, forces=(e1, e2, p1 + s1 + r1, p2 + s2 + r2),
-                        physicsClientId=c)
-            step(c)  # positional client id: no keyword dict per call
+            set_torques(body, joints, torque_mode, unused, unused,
+                        (e1, e2, p1 + s1 + r1, p2 + s2 + r2), unused, unused, c)
+            step(c)
             (qe0, ve0, _, _), (qe1, ve1, _, _), (qp0, vp0, _, _), (qp1, vp1, _, _) = \
                 get_states(body, joints, c)
             # Divergence guard. A sum, not max(): NaN propagates through + but max() drops it,
