@@ -95,7 +95,8 @@ class ProcessBagSink(SinkQueue):
             raise RuntimeError("the bag writer process did not finish in time") from None
         result = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
         if self.error is not None or "counts" not in result:
-            why = self.error or result.get("error") or f"exit status {self._proc.returncode}"
+            # the child's own reason first: a broken pipe here only says that it stopped reading
+            why = result.get("error") or self.error or f"exit status {self._proc.returncode}"
             raise RuntimeError(f"bag writer process failed: {why!r}")
         return result["counts"]
 
@@ -111,7 +112,7 @@ class ProcessBagSink(SinkQueue):
         batch = [popleft() for _ in range(n)]
         data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
         try:
-            self._proc.stdin.write(_LENGTH.pack(len(data)) + data)
+            _write_all(self._proc.stdin, _LENGTH.pack(len(data)) + data)
         except (BrokenPipeError, OSError) as exc:  # the child died: close() reports it
             self.error = exc
 
@@ -119,6 +120,21 @@ class ProcessBagSink(SinkQueue):
         while not self._stop.wait(self._period):
             self._ship()
         self._ship()
+
+
+def _write_all(stream, data: bytes) -> None:
+    """Write every byte to an unbuffered pipe.
+
+    A raw ``write`` of more than the pipe's buffer returns early when a signal arrives after part
+    of it went through (a profiler's attach, SIGCHLD, a Ctrl-C of the group): without the loop the
+    rest of the batch is lost and the child's stream is out of step (it failed to unpickle).
+    """
+    view = memoryview(data)
+    while view:
+        written = stream.write(view)
+        if written is None:  # non-blocking and full: not the case for our pipe, but be exact
+            continue
+        view = view[written:]
 
 
 # --- child ------------------------------------------------------------------------------------
