@@ -207,6 +207,29 @@ def test_joint_state_all_empty_and_long():
                        "x" * 1000, names, *values)
 
 
+def test_joint_state_reader_after_a_layout_is_cached():
+    # The reader compiles the layout of the last payload it walked; a payload of the same length
+    # and names but other sequence lengths, one with padding after it, or another frame must not
+    # be read with it.
+    names = ("a", "b")
+    layouts = [((1.0, 2.0), (3.0, 4.0), (5.0, 6.0)), ((1.0, 2.0, 3.0), (4.0,), (5.0, 6.0)),
+               ((), (1.0, 2.0, 3.0, 4.0), (5.0, 6.0)), ((1.0, 2.0), (3.0, 4.0), (5.0, 6.0))]
+    payloads = [cm.encode_joint_state(7 + i, names, *v) for i, v in enumerate(layouts)]
+    assert len({len(p) for p in payloads}) == 1
+    for _ in range(2):
+        for i, (payload, values) in enumerate(zip(payloads, layouts)):
+            for data in (payload, payload + b"\0\0\0\0"):  # as from another process
+                view = wire.joint_state(data)
+                assert (view.stamp_ns, *view[1:]) == (7 + i, *values)
+    other = cm.encode_joint_state(9, names, *layouts[0], frame_id="f")
+    assert wire.joint_state(other).stamp_ns == 9
+    assert wire.joint_state(payloads[0]).position == (1.0, 2.0)
+    with pytest.raises(wire.WireError):
+        wire.joint_state(payloads[0][:-8])
+    with pytest.raises(wire.WireError):
+        wire.joint_state(b"\0\0" + payloads[0][2:])  # big-endian flag: not ours
+
+
 @pytest.mark.parametrize("position,velocity,effort", [
     ((1.0,), (2.0, 3.0), (4.0, 5.0)), ((1.0, 2.0, 9.0), (2.0,), (4.0, 5.0)),
     ((1.0, 2.0), (2.0, 3.0), (4.0,)), ((), (2.0, 3.0, 7.0), (4.0, 5.0))])

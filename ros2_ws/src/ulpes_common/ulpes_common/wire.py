@@ -101,33 +101,54 @@ def clock_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-#: The last frame-and-names block a joint_state reader walked and the offset after it: a
-#: publisher sends the same frame_id and joint names every step, so the walk is done once.
-_names_block = [b"", 0]
+#: The layout of the last JointState a reader walked: a publisher sends the same frame_id, joint
+#: names and sequence lengths every step, so the walk is done once and later payloads of exactly
+#: that layout are read with one compiled struct (checked: the same length, the same
+#: frame-and-names bytes and the same three counts; anything else takes the walk).
+_joint_state_layout: list = [None]  # (frame-and-names block, payload length, struct, counts)
+
+
+def _joint_state_walk(data: bytes) -> JointStateView:
+    stamp, o = _header(data)
+    o = _align(o, 4)
+    (names,) = _U32.unpack_from(data, o)
+    o += 4
+    for _ in range(names):  # skip the names (any length)
+        o = _align(o, 4)
+        (n,) = _U32.unpack_from(data, o)
+        o += 4 + n
+    names_end = o
+    fmt, counts = [f"<4xiI{names_end - 12}x"], []
+    sequences = []
+    for _ in range(3):
+        aligned = _align(o, 4)
+        values, end = _doubles(data, o)
+        sequences.append(values)
+        counts.append(len(values))
+        start = end - 8 * len(values)
+        fmt.append(f"{aligned - o}xI{start - aligned - 4}x{len(values)}d")
+        o = end
+    if o <= len(data):  # (payloads between processes may carry padding after the end)
+        _joint_state_layout[0] = (data[12:names_end], len(data), struct.Struct("".join(fmt)),
+                                  tuple(counts))
+    return JointStateView(stamp, *sequences)
 
 
 def joint_state(data: bytes) -> JointStateView:
+    layout = _joint_state_layout[0]
     try:
-        stamp, o = _header(data)
-        block, end = _names_block
-        if end and data.startswith(block, 12):  # same frame_id and names as last time
-            o = end
-        else:
-            o = _align(o, 4)
-            (names,) = _U32.unpack_from(data, o)
-            o += 4
-            for _ in range(names):  # skip the names (any length)
-                o = _align(o, 4)
-                (n,) = _U32.unpack_from(data, o)
-                o += 4 + n
-            if o <= len(data):
-                _names_block[:] = [data[12:o], o]
-        position, o = _doubles(data, o)
-        velocity, o = _doubles(data, o)
-        effort, _ = _doubles(data, o)
+        if (layout is not None and len(data) == layout[1] and data[1] == 1
+                and data.startswith(layout[0], 12)):
+            v = layout[2].unpack_from(data)
+            n_pos, n_vel, n_eff = layout[3]
+            i = 3 + n_pos
+            j = i + 1 + n_vel
+            if v[2] == n_pos and v[i] == n_vel and v[j] == n_eff:
+                return JointStateView(v[0] * 1_000_000_000 + v[1], v[3:i], v[i + 1:j],
+                                      v[j + 1:])
+        return _joint_state_walk(data)
     except struct.error as exc:
         raise WireError(f"sensor_msgs/JointState: {exc}") from None
-    return JointStateView(stamp, position, velocity, effort)
 
 
 def assist_reference(data: bytes) -> AssistReferenceView:
