@@ -52,3 +52,41 @@ def test_a_node_on_sim_time_reads_clock_raw_and_its_clock_follows(ulpes_domain, 
         sim.destroy_node()
         wall.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_shared_sim_time_sets_every_clock_and_drives_their_timers(ulpes_domain, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ulpes_domain.id)
+    nodes = [rclpy.create_node(f"sim_{i}", context=ctx,
+                               parameter_overrides=[Parameter("use_sim_time", value=True)])
+             for i in range(3)]
+    executor = SingleThreadedExecutor(context=ctx)
+    fired = []
+    try:
+        for node in nodes:
+            executor.add_node(node)
+        set_sim_time = node_runtime.detach_time_sources(nodes)
+        assert all(n._time_source._clock_sub is None for n in nodes)
+        set_sim_time(1_000_000_000)
+        nodes[1].create_timer(0.5, lambda: fired.append(nodes[1].get_clock().now().nanoseconds))
+        for ns in (1_000_000_000, 1_250_000_000, 1_499_000_000):
+            set_sim_time(ns)
+            executor.spin_once(timeout_sec=0.01)
+            assert [n.get_clock().now().nanoseconds for n in nodes] == [ns] * 3
+        assert fired == []  # half a sim second has not passed
+        set_sim_time(1_500_000_000)
+        deadline = time.monotonic() + 10
+        while not fired:
+            assert time.monotonic() < deadline, "a sim-time timer did not fire"
+            executor.spin_once(timeout_sec=0.05)
+        assert fired == [1_500_000_000]
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=ctx)

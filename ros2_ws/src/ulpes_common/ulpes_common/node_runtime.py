@@ -109,11 +109,16 @@ def detach_time_sources(nodes) -> Callable[[int], None] | None:
     if not clocks:
         return None
     ros_time = ClockType.ROS_TIME
+    time_point = type(Time(clock_type=ros_time)._time_handle)  # rclpy's rcl_time_point_t
+    handles = [clock.handle for clock in clocks]
 
     def set_sim_time(ns: int) -> None:
-        now = Time(nanoseconds=ns, clock_type=ros_time)
-        for clock in clocks:
-            clock.set_ros_time_override(now)
+        # ROSClock.set_ros_time_override(Time(...)) without the Time object and the type checks
+        # (15.6 -> ~8 µs a step for four clocks); rcl still runs the clocks' jump callbacks.
+        now = time_point(ns, ros_time)
+        for handle in handles:
+            with handle:
+                handle.set_ros_time_override(now)
 
     return set_sim_time
 
