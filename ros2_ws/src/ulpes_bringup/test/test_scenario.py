@@ -277,3 +277,13 @@ def test_exit_codes_describe_themselves(tmp_path, monkeypatch):
     assert outcome.read_outcome(tmp_path, "plant") == {
         "node": "plant", "code": 3, "status": "diverged", "message": "plant diverged at t = 1 s"}
     assert json.loads((tmp_path / "plant.outcome.json").read_text())["code"] == 3
+
+
+def test_run_sim_reads_the_plants_step_count_from_its_last_line():
+    from ulpes_bringup.run import _parse_rtf, _parse_steps
+
+    line = ("[INFO] [1.5] [plant]: run finished (duration reached): 30000 steps = 30.000 s sim "
+            "in 15.7 s wall (real-time factor 1.91); deadline_misses = 0, stalls = 0")
+    assert _parse_steps(line) == 30000 and _parse_rtf(line) == 1.91
+    assert _parse_steps("[plant]: sim_time=2.000 steps=2000 deadline_misses=0") is None
+    assert _parse_steps("") is None

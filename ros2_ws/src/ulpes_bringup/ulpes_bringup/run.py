@@ -8,6 +8,7 @@ import argparse
 import datetime
 import json
 import os
+import re
 import signal
 import sys
 import time
@@ -283,14 +284,20 @@ def run_status(failure: tuple[str, str] | None, diverged: str | None,
     return "diverged" if diverged else "ok"
 
 
-def finish_summary(summary: dict, out: Path, plots: bool) -> dict:
+def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None) -> dict:
     """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
-    write it to ``out/summary.json``."""
+    write it to ``out/summary.json``. ``steps``: the plant's own count of the steps it took;
+    a bag with fewer of a per-step topic, or with a gap, gets ``recording_complete: false``
+    and the reasons in ``recording_gaps`` (the run's status is the graph's, not the bag's)."""
     bag = out / "bag"
     if bag.exists():
         try:
-            from ulpes_record.metrics import compute_metrics
+            from ulpes_record.metrics import compute_metrics, recording_gaps
             summary["metrics"] = compute_metrics(bag)
+            gaps = recording_gaps(summary["metrics"], steps)
+            summary["recording_complete"] = not gaps
+            if gaps:
+                summary["recording_gaps"] = gaps
             summary.update(stall_counts(bag))
         except Exception as exc:  # a broken bag must not hide the run's own status
             summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
@@ -589,8 +596,13 @@ def main(argv=None, repo: Path | None = None) -> int:
     summary["peak_graph_memory_mib"] = round(memory["peak_graph_kib"] / 1024, 1)
     summary["peak_node_memory_mib"] = {k: round(v / 1024, 1)
                                        for k, v in memory["peak_node_kib"].items()}
-    finish_summary(summary, out, plots=not args.no_plots and status == 0)
+    finish_summary(summary, out, plots=not args.no_plots and status == 0,
+                   steps=_parse_steps(plant_summary.get("line", "")))
     _print_summary(summary)
+    if summary.get("recording_gaps"):
+        print("run_sim: the recording is incomplete: " + "; ".join(summary["recording_gaps"])
+              + " (a recorder that fell behind the graph; the run itself is "
+              f"{summary['status']})", file=sys.stderr)
     return status
 
 
@@ -622,6 +634,12 @@ def _parse_rtf(line: str):
         return float(line.split("real-time factor")[1].split(")")[0])
     except (IndexError, ValueError):
         return None
+
+
+def _parse_steps(line: str) -> int | None:
+    """The step count of the plant's 'run finished (…): N steps = …' line."""
+    match = re.search(r"\): (\d+) steps = ", line)
+    return int(match.group(1)) if match else None
 
 
 def _wait_for(cond, timeout: float, interrupted) -> bool:

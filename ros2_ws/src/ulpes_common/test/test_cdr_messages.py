@@ -217,7 +217,7 @@ def test_joint_state_reader_after_a_layout_is_cached():
     payloads = [cm.encode_joint_state(7 + i, names, *v) for i, v in enumerate(layouts)]
     assert len({len(p) for p in payloads}) == 1
     for _ in range(2):
-        for i, (payload, values) in enumerate(zip(payloads, layouts)):
+        for i, (payload, values) in enumerate(zip(payloads, layouts, strict=True)):
             for data in (payload, payload + b"\0\0\0\0"):  # as from another process
                 view = wire.joint_state(data)
                 assert (view.stamp_ns, *view[1:]) == (7 + i, *values)

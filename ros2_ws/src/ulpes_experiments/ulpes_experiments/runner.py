@@ -33,13 +33,12 @@ from ulpes_experiments.variants import (
     scenario_variant,
     write_scenario,
 )
+from ulpes_record.metrics import PER_STEP_TOPICS, recording_gaps
 
 #: the summary key our record of a run goes under
 TAG = "experiment"
 #: final statuses of a run; ``timeout`` and ``interrupted`` are never reused
 STATUSES = ("ok", "diverged", "failed", "timeout", "interrupted")
-PER_STEP_TOPICS = ("/ulpes/inner/state", "/ulpes/plant/interaction",
-                   "/ulpes/outer/assist_reference")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,7 +147,7 @@ def recording_complete(summary: Mapping, duration: float, dt: float = 1e-3) -> b
     if min(n) == 0 or any(missing.get(t) != 0 for t in PER_STEP_TOPICS):
         return False
     if summary.get("status") == "ok":
-        return min(n) >= round(duration / dt)
+        return not recording_gaps(m, round(duration / dt))
     return max(n) - min(n) <= 2
 
 

@@ -73,7 +73,7 @@ def test_process_sink_writes_every_message_while_signals_interrupt(tmp_path, msg
     stop = _interrupt_often()
     try:
         n = 0
-        for batch in range(20):
+        for _batch in range(20):
             for _ in range(2000):
                 sink.put_clock((k_clock, msgs.cdr(CLOCK, clock=stamp(n * 1e-3))))
                 sink.put((k_str, msgs.cdr(STRING, data=f"{n:08d}" + "x" * 1024)))

@@ -252,3 +252,21 @@ def test_inspect_bag_cli_on_a_copied_bag(synthetic_bag, tmp_path):
     plots = run("plot", str(copy), "--out", str(tmp_path / "figs"))  # write_plots
     files = [Path(line) for line in plots.split()]
     assert [f.stem for f in files] == list(KINDS) and all(_is_png(f) for f in files)
+
+
+def test_recording_gaps_names_what_the_bag_lost_of_the_plants_topics():
+    from ulpes_record.metrics import PLANT_STEP_TOPICS, recording_gaps
+
+    complete = {"message_counts": {t: 1001 for t in PLANT_STEP_TOPICS},
+                "missing_steps": {t: 0 for t in PLANT_STEP_TOPICS}}
+    assert recording_gaps(complete, 1000) == []
+    assert recording_gaps(complete) == []
+    short = {"message_counts": dict(complete["message_counts"], **{"/clock": 320}),
+             "missing_steps": dict(complete["missing_steps"], **{"/ulpes/plant/interaction": 4})}
+    assert recording_gaps(short, 1000) == ["/clock: 320 of 1000 steps",
+                                           "/ulpes/plant/interaction: 4 steps missing"]
+    assert recording_gaps(short) == ["/ulpes/plant/interaction: 4 steps missing"]
+    # A controller that never answered is not the recording's loss; a plant topic absent is.
+    del short["message_counts"]["/ulpes/exo/joint_states"]
+    assert "/ulpes/exo/joint_states: no message" in recording_gaps(short)
+    assert recording_gaps({}, 10) == [f"{t}: no message" for t in PLANT_STEP_TOPICS]

@@ -156,6 +156,33 @@ def missing_steps(bag: Bag, step: float | None) -> dict[str, int] | None:
     return out
 
 
+#: The per-step topics the plant publishes once a step whatever the controllers do: what the
+#: bag lacks of them, the recording lost.
+PLANT_STEP_TOPICS = (graph.CLOCK, graph.EXO_JOINT_STATES, graph.PATIENT_JOINT_STATES,
+                     graph.INTERACTION)
+
+
+def recording_gaps(metrics: dict, steps: int | None = None) -> list[str]:
+    """What a bag's summary (:func:`compute_metrics`) lacks of the plant's per-step topics, one
+    phrase per topic (empty: complete): no message at all, steps missing between its first and
+    last message, or, given the plant's step count ``steps``, fewer than ``steps`` messages (the
+    end of the run not recorded: a recorder that fell behind and was stopped). The controllers'
+    topics are not judged here: a controller that stops answering (real-time mode) is the run's
+    matter, not the recording's."""
+    counts = metrics.get("message_counts") or {}
+    missing = metrics.get("missing_steps") or {}
+    gaps = []
+    for topic in PLANT_STEP_TOPICS:
+        n = counts.get(topic) or 0
+        if not n:
+            gaps.append(f"{topic}: no message")
+        elif missing.get(topic):
+            gaps.append(f"{topic}: {missing[topic]} steps missing")
+        elif steps is not None and n < steps:
+            gaps.append(f"{topic}: {n} of {steps} steps")
+    return gaps
+
+
 def _clean(value):
     """JSON-safe: numpy scalars to Python, NaN/inf to None."""
     if isinstance(value, dict):
