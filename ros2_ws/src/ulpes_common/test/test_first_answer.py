@@ -1,5 +1,5 @@
 """The controllers' first-answer gate (ulpes_common.first_answer) on a stand-in node: it waits
-for the plant's own reader, and for at most PATIENCE."""
+for the plant's own reader, for at most PATIENCE, or PLANT_PATIENCE once the plant is seen."""
 from types import SimpleNamespace
 
 from ulpes_common import first_answer, topics
@@ -16,8 +16,12 @@ class Writer:
 class Node:
     """What the gate asks of an rclpy node: graph counts and the readers' node names."""
 
-    def __init__(self, readers):
+    def __init__(self, readers, publishers=None):
         self.readers = readers  # topic -> [node name]
+        self.publishers = publishers or {}
+
+    def get_publishers_info_by_topic(self, topic):
+        return [SimpleNamespace(node_name=n) for n in self.publishers.get(topic, ())]
 
     def count_subscribers(self, topic):
         return len(self.readers.get(topic, ()))
@@ -65,4 +69,30 @@ def test_a_plant_reading_in_this_process_is_not_waited_for(monkeypatch):
     plant = SimpleNamespace(get_name=lambda: "plant")
     topics.create_graph_subscription(plant, None, topics.TORQUE_COMMAND, print, raw=True)
     gate = first_answer.FirstAnswerGate(Node({}), {topics.TORQUE_COMMAND: Writer(1)})
+    assert gate.missing() == []
+
+
+def test_once_the_plant_is_seen_its_readers_are_waited_for_longer(monkeypatch):
+    # The plant publishes its state (the controller answers it), its reader's announcement lags:
+    # a discovery server on loaded cores. PATIENCE alone let the first command go to no reader.
+    now = [0.0]
+    monkeypatch.setattr(first_answer.time, "monotonic", lambda: now[0])
+    node = Node({}, {topics.PATIENT_JOINT_STATES: ["plant"]})
+    writer = Writer(0)
+    gate = first_answer.FirstAnswerGate(node, {topics.TORQUE_COMMAND: writer})
+    assert gate.missing()
+    now[0] += first_answer.PATIENCE + 0.01
+    assert gate.missing() == [f"the plant's reader of {topics.TORQUE_COMMAND} not discovered yet"]
+    node.readers[topics.TORQUE_COMMAND] = ["plant"]
+    writer.matched = 1
+    assert gate.missing() == []
+
+
+def test_a_plant_seen_but_never_reading_is_waited_for_plant_patience_only(monkeypatch):
+    now = [0.0]
+    monkeypatch.setattr(first_answer.time, "monotonic", lambda: now[0])
+    node = Node({}, {topics.PATIENT_JOINT_STATES: ["plant"]})
+    gate = first_answer.FirstAnswerGate(node, {topics.TORQUE_COMMAND: Writer(0)})
+    assert gate.missing()
+    now[0] += first_answer.PLANT_PATIENCE + 0.01
     assert gate.missing() == []
