@@ -80,7 +80,7 @@ def test_short_case1_run_records_every_step(short_run):
         assert times == sorted(times), f"{topic}: log times not monotonic"
     assert "/rosout" in msgs and "/diagnostics" in msgs
     summary = json.loads((run.folder / "summary.json").read_text())
-    assert summary["recording_complete"] is True and "recording_gaps" not in summary
+    assert summary["recording_gaps"] == []
     assert "recording is incomplete" not in run.output
     # after T_d the tracking error stays inside the funnel (UPTAC's guarantee)
     inner = [m for _, m in msgs["/ulpes/inner/state"]]

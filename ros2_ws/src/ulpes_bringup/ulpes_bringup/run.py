@@ -287,17 +287,15 @@ def run_status(failure: tuple[str, str] | None, diverged: str | None,
 def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None) -> dict:
     """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
     write it to ``out/summary.json``. ``steps``: the plant's own count of the steps it took;
-    a bag with fewer of a per-step topic, or with a gap, gets ``recording_complete: false``
-    and the reasons in ``recording_gaps`` (the run's status is the graph's, not the bag's)."""
+    ``recording_gaps`` lists what the bag lacks of the plant's per-step topics (fewer messages
+    than steps, a gap; empty: every step is in it). The run's status is the graph's, not the
+    bag's. (``metrics.complete_recording`` says something else: the file is not truncated.)"""
     bag = out / "bag"
     if bag.exists():
         try:
             from ulpes_record.metrics import compute_metrics, recording_gaps
             summary["metrics"] = compute_metrics(bag)
-            gaps = recording_gaps(summary["metrics"], steps)
-            summary["recording_complete"] = not gaps
-            if gaps:
-                summary["recording_gaps"] = gaps
+            summary["recording_gaps"] = recording_gaps(summary["metrics"], steps)
             summary.update(stall_counts(bag))
         except Exception as exc:  # a broken bag must not hide the run's own status
             summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
