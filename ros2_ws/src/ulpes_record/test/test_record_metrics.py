@@ -132,6 +132,10 @@ def test_metrics_equal_independently_computed_values(synthetic_bag):
         .mean(axis=0),
         "mean_abs_endpoint_error": np.abs(a["pd"] - a["pp"])[a["has_inter"]].mean(axis=0),
         "max_abs_motor_torque": np.abs(a["tau_m"][a["has_inter"]]).max(axis=0),
+        # between consecutive recorded messages after T_d (the interaction's own first stamp)
+        "mean_abs_motor_torque_step_after_settling": np.abs(np.diff(
+            a["tau_m"][a["has_inter"] & (a["t"] >= a["t"][a["has_inter"]][0] + T_D)],
+            axis=0)).mean(axis=0),
     }
     for key, value in expected.items():
         np.testing.assert_allclose(m[key], value, rtol=1e-12, err_msg=key)

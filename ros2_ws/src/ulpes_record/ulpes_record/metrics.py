@@ -16,6 +16,9 @@ Definitions (stamps are the messages' header stamps, sim time):
 * ``mean_abs_endpoint_error``: mean |P_d − P_p| in x and y, AssistReference.endpoint_desired
   against Interaction.endpoint of the same stamp;
 * ``max_abs_motor_torque``: max |Interaction.motor_torque|;
+  ``mean_abs_motor_torque_step_after_settling``: mean |τ_m(k) − τ_m(k−1)| per joint between
+  consecutive interactions after T_d (N·m a step: how smooth the input is, the paper's claim
+  that UPTAC's is the smoothest);
 * ``funnel_violations_after_settling``: steps after T_d with InnerLoopState.funnel_violation;
   ``funnel_exits_after_settling``: steps after T_d with e outside (−funnel_lower, funnel_upper);
 * ``deadline_misses``, ``rejected_commands``, ``steps``, ``saturation``: the plant's last
@@ -266,6 +269,12 @@ def compute_metrics(bag_path: str | Path | Bag) -> dict[str, Any]:
     tau_m = _joint_array(inter, "motor_torque")
     m["max_abs_motor_torque"] = (None if tau_m is None or not len(tau_m)
                                  else [float(v) for v in np.max(np.abs(tau_m), axis=0)])
+    m["mean_abs_motor_torque_step_after_settling"] = None
+    if tau_m is not None and len(tau_m) > 2:
+        t_inter = inter["header.stamp"]
+        tau_after = tau_m[t_inter >= t_inter[0] + t_d - 1e-12]
+        if len(tau_after) > 1:
+            m["mean_abs_motor_torque_step_after_settling"] = _mean_abs(np.diff(tau_after, axis=0))
     m["torque_limit"] = list(torque_limits(bag))
     if inter and "command_accepted" in inter:
         m["commands_not_accepted"] = int((~inter["command_accepted"].astype(bool)).sum())
