@@ -300,3 +300,17 @@ def test_an_existing_study_needs_resume(tmp_path, scenarios_dir):
     with pytest.raises(ValueError, match="cannot resume.*duration"):
         tune.open_record(c2, resumed, out / tune.RESULTS)
     assert Path(out / tune.RESULTS).is_file()
+
+
+def test_the_heldout_summary_has_the_inputs_smoothness_per_joint():
+    obj = O.objective("funnel")
+    rows = []
+    for seed, dtau in ((1000, [0.01, 0.004]), (1001, [0.03, 0.002])):
+        s = _summary()
+        s["metrics"]["mean_abs_motor_torque_step_after_settling"] = dtau
+        rows.append(tune.heldout_row(s, obj, law="uptac", variant="tuned", seed=seed))
+    gains = {"uptac": {"paper": {}, "tuned": {}}}
+    held = tune.heldout_summary(rows, obj, [1000, 1001], 40.0, gains)
+    m = held["laws"]["uptac"]["tuned"]["metrics"]
+    assert m["mean_abs_dtau_m_after_Td[0]"] == {"n": 2, "median": 0.02, "min": 0.01, "max": 0.03}
+    assert m["mean_abs_dtau_m_after_Td[1]"]["median"] == pytest.approx(0.003)

@@ -48,7 +48,8 @@ def _total(v):
 def run_row(summary: dict, **coords) -> dict:
     """One run's row: ``coords`` (e.g. law, J_r, seed), status, reason, run folder, sim time
     reached, and per joint [shoulder, elbow]: mean |e| after T_d, funnel violations after T_d,
-    max |τ_m|, steps at the torque limit (whole run and after T_d; from the task's analysis);
+    max |τ_m|, mean |Δτ_m| a step after T_d (the input's smoothness), steps at the torque limit
+    (whole run and after T_d; from the task's analysis);
     the totals over both joints, the cycle durations, the violations in the slow cycles and the
     share of the steps after T_d that sat at the limit (see :func:`run_analysis`)."""
     exp = summary.get(TAG) or {}
@@ -64,6 +65,7 @@ def run_row(summary: dict, **coords) -> dict:
         mean_abs_e_after_Td=_pair(m.get("mean_abs_tracking_error_after_settling")),
         violations_after_Td=_ints(m.get("funnel_violations_after_settling")),
         max_abs_tau_m=_pair(m.get("max_abs_motor_torque")),
+        mean_abs_dtau_m_after_Td=_pair(m.get("mean_abs_motor_torque_step_after_settling")),
         torque_limit=_pair(m.get("torque_limit")),
         saturated_steps=_ints(a.get("limited_steps")),
         saturated_steps_after_Td=_ints(a.get("limited_steps_after_Td")),

@@ -450,8 +450,9 @@ def heldout_summary(rows: list[dict], obj: O.Objective, seeds, duration, gains) 
             ok = [r for r in rs if r["status"] == "ok"]
             metrics = {k: grid.median_range([r.get(k) for r in ok]) for k, _ in HELDOUT_METRICS}
             for j in (0, 1):
-                metrics[f"mean_abs_e_after_Td[{j}]"] = grid.median_range(
-                    [grid.value_of(r, "mean_abs_e_after_Td", j) for r in ok])
+                for key in ("mean_abs_e_after_Td", "mean_abs_dtau_m_after_Td"):
+                    metrics[f"{key}[{j}]"] = grid.median_range(
+                        [grid.value_of(r, key, j) for r in ok])
             laws.setdefault(law, {})[variant] = {
                 "gains": plain(gains[law][variant]), "runs": len(rs),
                 "status_counts": {s: sum(r["status"] == s for r in rs)

@@ -24,6 +24,8 @@ HELDOUT_COLUMNS = (
     ("mean_abs_e_after_Td[1]", "mean |e| after T_d, elbow [rad]"),
     ("violations_total", "violations after T_d"),
     ("limited_after_Td_total", "steps at the limit after T_d"),
+    ("mean_abs_dtau_m_after_Td[0]", "mean |Δτ_m| a step after T_d, shoulder [N·m]"),
+    ("mean_abs_dtau_m_after_Td[1]", "mean |Δτ_m| a step after T_d, elbow [N·m]"),
 )
 assert {k for k, _ in HELDOUT_METRICS} <= {k for k, _ in HELDOUT_COLUMNS}
 
