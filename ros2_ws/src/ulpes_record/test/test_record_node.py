@@ -289,22 +289,30 @@ def test_sigkill_leaves_all_but_the_last_chunk(tmp_path, start_recorder, ros_nod
     pub = node.create_publisher(Interaction, INTERACTION_TOPIC, _graph_qos())
     _wait_for(lambda: pub.get_subscription_count() > 0, 15, "the recorder's subscription")
     sent, sent_msgs = [], []
+
+    def on_disk() -> int:
+        try:
+            return sum(1 for _ in Bag(bag_dir).raw_messages([INTERACTION_TOPIC]))
+        except Exception:  # the file may end inside a record being written: read it again
+            return -1
+
+    def lost_bytes() -> int:
+        n = on_disk()
+        return 1 << 62 if n < 0 else sum(31 + len(w) - 8 for w in sent[n:])
+
     for k in range(1500):
         m = _interaction(k, k * 1_000_000)
         pub.publish(m)
         sent.append(serialize_message(m))
         sent_msgs.append(m)
-        if k % 100 == 0:
-            time.sleep(0.005)
+        if k % 100 == 99:
+            # Keep the recorder within the QoS's keep-last 1000: a burst that outruns a reader
+            # by more than the depth loses the oldest samples by contract (seen under load 6),
+            # and that is not what this test is about.
+            _wait_for(lambda: on_disk() >= len(sent) - 500, 60,
+                      "the recorder to keep within 500 messages")
     # Kill once the recorder has written every complete chunk of what we sent (each chunk is
     # flushed to the OS when it closes): what is on disk then is all but the open chunk.
-    def lost_bytes() -> int:
-        try:
-            n = sum(1 for _ in Bag(bag_dir).raw_messages([INTERACTION_TOPIC]))
-        except Exception:  # the file may end inside a record being written: read it again
-            return 1 << 62
-        return sum(31 + len(w) - 8 for w in sent[n:])
-
     bound = chunk_size + 31 + max(len(w) for w in sent)
     _wait_for(lambda: lost_bytes() <= bound, 30, "the recorder to write all but one chunk")
     os.killpg(rec.proc.pid, signal.SIGKILL)
