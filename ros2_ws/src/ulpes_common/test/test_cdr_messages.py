@@ -221,6 +221,12 @@ def test_joint_state_reader_after_a_layout_is_cached():
             for data in (payload, payload + b"\0\0\0\0"):  # as from another process
                 view = wire.joint_state(data)
                 assert (view.stamp_ns, *view[1:]) == (7 + i, *values)
+    # Two publishers' layouts in turn (the inner loop reads the exo's and the patient's).
+    exo = cm.encode_joint_state(3, ("exo_a", "exo_b"), *layouts[0])
+    patient = cm.encode_joint_state(4, ("patient_a", "patient_b"), *layouts[1])
+    for _ in range(3):
+        assert wire.joint_state(exo)[:2] == (3, layouts[0][0])
+        assert wire.joint_state(patient)[:2] == (4, layouts[1][0])
     other = cm.encode_joint_state(9, names, *layouts[0], frame_id="f")
     assert wire.joint_state(other).stamp_ns == 9
     assert wire.joint_state(payloads[0]).position == (1.0, 2.0)

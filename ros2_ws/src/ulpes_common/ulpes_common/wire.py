@@ -101,11 +101,13 @@ def clock_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-#: The layout of the last JointState a reader walked: a publisher sends the same frame_id, joint
-#: names and sequence lengths every step, so the walk is done once and later payloads of exactly
-#: that layout are read with one compiled struct (checked: the same length, the same
-#: frame-and-names bytes and the same three counts; anything else takes the walk).
-_joint_state_layout: list = [None]  # (frame-and-names block, payload length, struct, counts)
+#: The layouts of the JointStates this process has walked: each publisher sends the same
+#: frame_id, joint names and sequence lengths every step (the exo's and the patient's differ, and
+#: one reader takes both), so each layout is walked once and later payloads of exactly that
+#: layout are read with one compiled struct (checked: the same length, the same frame-and-names
+#: bytes and the same three counts; anything else takes the walk).
+_joint_state_layouts: list = []  # (frame-and-names block, payload length, struct, counts)
+_MAX_LAYOUTS = 8
 
 
 def _joint_state_walk(data: bytes) -> JointStateView:
@@ -129,23 +131,25 @@ def _joint_state_walk(data: bytes) -> JointStateView:
         fmt.append(f"{aligned - o}xI{start - aligned - 4}x{len(values)}d")
         o = end
     if o <= len(data):  # (payloads between processes may carry padding after the end)
-        _joint_state_layout[0] = (data[12:names_end], len(data), struct.Struct("".join(fmt)),
-                                  tuple(counts))
+        if len(_joint_state_layouts) >= _MAX_LAYOUTS:
+            del _joint_state_layouts[0]
+        _joint_state_layouts.append((data[12:names_end], len(data), struct.Struct("".join(fmt)),
+                                     tuple(counts)))
     return JointStateView(stamp, *sequences)
 
 
 def joint_state(data: bytes) -> JointStateView:
-    layout = _joint_state_layout[0]
     try:
-        if (layout is not None and len(data) == layout[1] and data[1] == 1
-                and data.startswith(layout[0], 12)):
-            v = layout[2].unpack_from(data)
-            n_pos, n_vel, n_eff = layout[3]
-            i = 3 + n_pos
-            j = i + 1 + n_vel
-            if v[2] == n_pos and v[i] == n_vel and v[j] == n_eff:
-                return JointStateView(v[0] * 1_000_000_000 + v[1], v[3:i], v[i + 1:j],
-                                      v[j + 1:])
+        if len(data) > 1 and data[1] == 1:
+            size = len(data)
+            for block, length, layout, (n_pos, n_vel, n_eff) in _joint_state_layouts:
+                if size == length and data.startswith(block, 12):
+                    v = layout.unpack_from(data)
+                    i = 3 + n_pos
+                    j = i + 1 + n_vel
+                    if v[2] == n_pos and v[i] == n_vel and v[j] == n_eff:
+                        return JointStateView(v[0] * 1_000_000_000 + v[1], v[3:i], v[i + 1:j],
+                                              v[j + 1:])
         return _joint_state_walk(data)
     except struct.error as exc:
         raise WireError(f"sensor_msgs/JointState: {exc}") from None
