@@ -71,7 +71,34 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
     return {"wall_s": wall, "steps": steps,
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "final": {"exo_position": list(final.exo_position),
-                      "patient_position": list(final.patient_position)}}
+                      "patient_position": list(final.patient_position)},
+            "physics_us": physics_calls_us(pick("plant", PLANT_PARAMS), min(steps, 5000))}
+
+
+def physics_calls_us(plant_params: dict, steps: int) -> float:
+    """µs per step of the physics engine's calls alone: what ``Plant.apply_and_step`` asks of
+    pybullet per substep (set the four joint torques, step, read the four joint states), in
+    the same positional form, on the same body, with no Python model around them. The floor
+    under the direct loop that no change of our Python can lower."""
+    import pybullet as p
+
+    from ulpes_sim.plant_model import Plant
+
+    plant = Plant(plant_params)
+    try:
+        # The plant's own handles: the calls are exactly those of apply_and_step's substeps.
+        c, body, joints, substeps = plant.client, plant.body, plant._joints, plant._substeps
+        set_torques, step, get_states = (p.setJointMotorControlArray, p.stepSimulation,
+                                         p.getJointStates)
+        torque_mode, unused, zero = p.TORQUE_CONTROL, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)
+        t0 = time.perf_counter()
+        for _ in range(steps * substeps):
+            set_torques(body, joints, torque_mode, unused, unused, zero, unused, unused, c)
+            step(c)
+            get_states(body, joints, c)
+        return (time.perf_counter() - t0) / steps * 1e6
+    finally:
+        plant.close()
 
 
 def graph_run(repo: Path, composition: str, record: bool, duration: float, out: Path,
@@ -125,8 +152,13 @@ _CASE_OF = {"/clock": "Clock", "/ulpes/exo/joint_states": "JointState",
             "/ulpes/inner/state": "InnerLoopState"}
 
 
+#: Budget rows that are a part of the row above them (not added to the total).
+SUB_ROW = "  of which "
+
+
 def step_budget(direct_us: float, graph_us: float, recorded_us: float,
-                writer_cpu_s: float | None, steps: int, costs: dict) -> list[tuple[str, float]]:
+                writer_cpu_s: float | None, steps: int, costs: dict,
+                physics_us: float | None = None) -> list[tuple[str, float]]:
     """One recorded one-process step split into (part, µs): the model (the direct loop), building
     and publishing the per-step messages (encode + publish to no reader, per message), their
     in-process delivery (per reader of the graph's nodes in the process, through the host's
@@ -145,7 +177,8 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
         build += row["encode"] + row["bytes/none"]
         delivery += readers * max(0.0, row["bytes/1 local"] - row["bytes/none"])
     rest = graph_us - direct_us - build - delivery
-    return [("model (plant + controllers, the direct loop)", direct_us),
+    physics = [(SUB_ROW + "the physics engine's calls", physics_us)] if physics_us else []
+    return [("model (plant + controllers, the direct loop)", direct_us), *physics,
             ("building and publishing the per-step messages", build),
             ("in-process delivery (per reader)", delivery),
             ("executor and the rest", rest),
@@ -155,7 +188,7 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
 
 
 def format_budget(parts: list[tuple[str, float]]) -> str:
-    on_thread = sum(v for k, v in parts[:5])
+    on_thread = sum(v for k, v in parts if not k.startswith(SUB_ROW) and "elsewhere" not in k)
     lines = [f"{'one recorded one-process step':48s} {'µs':>8s} {'share':>6s}", "-" * 64]
     for name, us in parts:
         share = f"{100 * us / on_thread:5.1f}%" if "elsewhere" not in name else "   -  "
@@ -228,7 +261,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         raise SystemExit(f"bench_graph: unknown mode(s) {bad}; known: {', '.join(MODES)}")
     print(f"bench_graph: Case 1, UPTAC, {args.duration:g} s sim; {load_line()}", flush=True)
     rows: list[dict] = []
-    floor_us = None
+    floor_us = physics_us = None
     steps = int(round(args.duration / 0.001))
     if "direct" in modes:
         res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
@@ -240,6 +273,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         d = json.loads(res.stdout.strip().splitlines()[-1])
         steps = d["steps"]
         floor_us = d["wall_s"] / steps * 1e6
+        physics_us = d.get("physics_us")
         rows.append(row("direct", False, d["wall_s"], args.duration, steps, floor_us,
                         d["peak_rss_mib"]))
         print(format_table(rows).splitlines()[-1], flush=True)
@@ -260,7 +294,8 @@ def main(argv=None, repo: Path | None = None) -> int:
     if floor_us and ("one-process", True) in runs and not args.no_budget:
         us = {k: v["wall_s"] / steps * 1e6 for k, v in runs.items()}
         budget = step_budget(floor_us, us[("one-process", False)], us[("one-process", True)],
-                             runs[("one-process", True)]["writer_cpu_s"], steps, message_costs())
+                             runs[("one-process", True)]["writer_cpu_s"], steps, message_costs(),
+                             physics_us)
     print()
     print(format_table(rows))
     if budget:

@@ -7,8 +7,9 @@ far steadier than wall time, ``--clock wall``, which also counts the time others
 
 * ``encode``: the encoder alone (``cdr_messages``; bytes from the per-step values);
 * ``fill``: refilling the rclpy message object from the same values, as the nodes do today;
-* ``msg/none``, ``bytes/none``: ``publish(msg)`` of a filled object / ``publish(bytes)``, on a
-  topic with no subscriber;
+* ``msg/none``, ``bytes/none``: ``publish(msg)`` of a filled object / the bytes sent as the
+  graph's ``topics.RawPublisher`` sends them (``topics.raw_sender``), on a topic with no
+  subscriber;
 * ``msg/1 raw``, ``bytes/1 raw``: the same to one ``raw=True`` subscriber in this process (one
   context, as in the one-process graph), each batch of publishes followed by an EventsExecutor
   taking every message: publish, delivery and take;
@@ -139,7 +140,7 @@ def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "c
     """The columns of one message type (see the module docstring)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from ulpes_common.topics import LocalDelivery, TappedPublisher, graph_qos
+    from ulpes_common.topics import LocalDelivery, RawPublisher, graph_qos, raw_sender
 
     msg = case.msg_type()
     case.fill(msg, 1_000_000)
@@ -180,16 +181,20 @@ def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "c
         for k in range(n):
             f(msg, k)
 
+    def sender(pub, item):
+        # Bytes as the graph's RawPublisher sends them; message objects through rclpy's wrapper.
+        return raw_sender(pub) if isinstance(item, bytes) else pub.publish
+
     def publish(pub, item):
         def run(n):
-            p = pub.publish
+            p = sender(pub, item)
             for _ in range(n):
                 p(item)
         return run
 
     def delivered(item):
         def run(n):
-            p = watched.publish
+            p = sender(watched, item)
             for start in range(0, n, BATCH):
                 batch = min(BATCH, n - start)
                 target = received[0] + batch
@@ -200,7 +205,7 @@ def measure(case: Case, node, executor, count: int, repeat: int, clock: str = "c
         return run
 
     local = LocalDelivery()
-    local_pub = TappedPublisher(lonely, [], [on_bytes], local)
+    local_pub = RawPublisher(lonely, [], [on_bytes], local)
 
     def delivered_locally(n):
         p = local_pub.publish

@@ -166,3 +166,35 @@ def test_a_wake_set_after_something_was_queued_is_called_at_once():
         assert wakes == [1]
     finally:
         topics._local = None
+
+
+class _Handle:
+    """The native half of an rclpy Publisher (``Publisher.handle``)."""
+
+    def __init__(self):
+        self.raw = []
+
+    def publish_raw(self, data):
+        self.raw.append(data)
+
+
+def test_raw_topic_publishers_send_bytes_to_the_native_handle_without_local_delivery():
+    """The per-node graph: no taps, no queue, but the bytes skip rclpy's Python wrapper."""
+    topics._local = None
+    plant = _Node("plant")
+    pub = topics.create_table_publisher(plant, None, topics.EXO_JOINT_STATES)
+    assert isinstance(pub, topics.RawPublisher)
+    dds = plant.publishers[topics.EXO_JOINT_STATES]
+    assert pub.get_subscription_count() == 0 and pub.topic_name == topics.EXO_JOINT_STATES
+    pub.publish(b"s")
+    assert dds.sent == [b"s"]  # a stand-in without a handle: its own publish
+    with pytest.raises(TypeError, match="raw topic"):
+        pub.publish(bytearray(b"s"))
+
+    dds.handle = _Handle()
+    fast = topics.RawPublisher(dds)
+    fast.publish(b"t")
+    assert dds.handle.raw == [b"t"] and dds.sent == [b"s"]
+    # A topic the graph publishes as message objects keeps rclpy's own publisher.
+    assert topics.create_table_publisher(plant, None, topics.DIAGNOSTICS) is \
+        plant.publishers[topics.DIAGNOSTICS]

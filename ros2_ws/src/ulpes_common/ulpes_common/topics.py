@@ -220,27 +220,42 @@ def create_table_publisher(node, msg_type, topic: str):
                        "type, publisher, rate) so that the recorder's ready gate, the start-up "
                        "gates and the README's graph table know it")
     publisher = create_graph_publisher(node, msg_type, topic, spec.qos())
-    if _local is None or not spec.raw:
+    if not spec.raw:
         return publisher
+    if _local is None:
+        return RawPublisher(publisher)
     _local.publishers.setdefault(topic, []).append((node.get_name(), node.get_namespace()))
-    return TappedPublisher(publisher, _local.taps.setdefault(topic, []),
-                           _local.readers.setdefault(topic, []), _local)
+    return RawPublisher(publisher, _local.taps.setdefault(topic, []),
+                        _local.readers.setdefault(topic, []), _local)
 
 
-class TappedPublisher:
-    """A raw topic's publisher that also gives each payload to this process's taps (the hosted
-    recorder takes the bytes at the source) and queues it for the process's in-process readers
-    (:func:`enable_local_delivery`): no DDS delivery, take or executor dispatch for them. DDS
-    still carries every payload to readers outside the process. Publishes CDR bytes only;
-    anything else of rclpy's Publisher is the wrapped one's, except that the subscription count
-    includes the in-process readers."""
+def raw_sender(publisher):
+    """``publish_raw`` of an rclpy Publisher's native handle: what ``Publisher.publish(bytes)``
+    calls after its ``with self.handle`` and two ``isinstance`` checks, which cost as much again
+    (measured here: 4.6–5.1 µs a message through rclpy 7.1.6's wrapper, 2.4 µs direct; seven
+    messages a step). A publisher without that handle (a stand-in) is called as is. A destroyed
+    handle raises rclpy's error, as the wrapper does."""
+    send = getattr(getattr(publisher, "handle", None), "publish_raw", None)
+    return send if send is not None else publisher.publish
+
+
+class RawPublisher:
+    """The publisher of a raw topic (:func:`create_table_publisher`): publishes CDR bytes only
+    (``ulpes_common.cdr_messages``), straight to the native handle (:func:`raw_sender`).
+
+    With local taps on (the one-process graph) it also gives each payload to this process's taps
+    (the hosted recorder takes the bytes at the source) and queues it for the process's
+    in-process readers (:func:`enable_local_delivery`): no DDS delivery, take or executor
+    dispatch for them. DDS still carries every payload to readers outside the process. Anything
+    else of rclpy's Publisher is the wrapped one's, except that the subscription count includes
+    the in-process readers."""
 
     __slots__ = ("_publisher", "_readers", "publish")
 
-    def __init__(self, publisher, taps: list, readers: list, local):
+    def __init__(self, publisher, taps: list = (), readers: list = (), local=None):
         self._publisher, self._readers = publisher, readers
-        send = publisher.publish
-        queue = local.queue
+        send = raw_sender(publisher)
+        queue = local.queue if local is not None else None
 
         def publish(data: bytes) -> None:
             if type(data) is not bytes:
