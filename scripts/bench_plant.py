@@ -5,7 +5,8 @@
 
 Prints the median over R runs of µs per ``apply_and_step`` (+ ``measure``) for the Case 1 and
 Case 3 configurations and a few substep counts, the cost without the armature computation
-(J_r = 0), and the bare pybullet floor (set 4 torques + stepSimulation + read 4 joints). The
+(J_r = 0), and the floor: the same step's pybullet calls alone (ulpes_sim.bench_physics: set 4
+torques + stepSimulation + read 4 joints, on each of the 4 substeps). The
 plant step runs 1000× per second of sim time, so 50 µs = 5 % of real time.
 """
 import argparse
@@ -19,9 +20,8 @@ import _bootstrap  # noqa: E402
 
 _bootstrap.ensure()
 
-import pybullet as p  # noqa: E402
-
 from ulpes_common.paramspec import ParameterError  # noqa: E402
+from ulpes_sim.bench_physics import physics_calls_us  # noqa: E402
 from ulpes_sim.plant_model import CASE3_OVERRIDES, Plant  # noqa: E402
 
 
@@ -33,20 +33,6 @@ def time_plant(params, steps: int) -> float:
         for _ in range(steps):
             step((3.0, 1.0), qd, dqd)
             measure()
-        return (time.perf_counter() - t0) / steps * 1e6
-
-
-def time_bare_pybullet(steps: int) -> float:
-    """The floor: what one substep costs in pybullet calls alone (both arms, no plant logic):
-    the plant's body holds both arms, so one command, one step and one read."""
-    with Plant() as plant:
-        c, body = plant.client, plant.body
-        joints, mode = [*plant.exo_joints, *plant.patient_joints], p.TORQUE_CONTROL
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            p.setJointMotorControlArray(body, joints, mode, forces=[0.1] * 4, physicsClientId=c)
-            p.stepSimulation(physicsClientId=c)
-            p.getJointStates(body, joints, physicsClientId=c)
         return (time.perf_counter() - t0) / steps * 1e6
 
 
@@ -72,8 +58,8 @@ def main() -> None:
             print(f"  {name:45s} rejected: {exc}")
             continue
         print(f"  {name:45s} {statistics.median(runs):7.1f}")
-    bare = statistics.median(time_bare_pybullet(args.steps) for _ in range(args.repeat))
-    print(f"  {'bare pybullet, one substep (floor)':45s} {bare:7.1f}")
+    bare = statistics.median(physics_calls_us(None, args.steps) for _ in range(args.repeat))
+    print(f"  {'its pybullet calls alone (the floor)':45s} {bare:7.1f}")
 
 
 if __name__ == "__main__":

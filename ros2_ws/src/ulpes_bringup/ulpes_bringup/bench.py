@@ -38,6 +38,7 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
     """Run the window with no middleware; {'wall_s', 'steps', 'peak_rss_mib', 'final'}."""
     from ulpes_control.inner_loop import InnerLoopController, inner_loop_params
     from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
+    from ulpes_sim.bench_physics import physics_calls_us
     from ulpes_sim.plant_model import PLANT_PARAMS, Plant
 
     p = scenario_parameters(scenario_file, law)
@@ -73,32 +74,6 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
             "final": {"exo_position": list(final.exo_position),
                       "patient_position": list(final.patient_position)},
             "physics_us": physics_calls_us(pick("plant", PLANT_PARAMS), min(steps, 5000))}
-
-
-def physics_calls_us(plant_params: dict, steps: int) -> float:
-    """µs per step of the physics engine's calls alone: what ``Plant.apply_and_step`` asks of
-    pybullet per substep (set the four joint torques, step, read the four joint states), in
-    the same positional form, on the same body, with no Python model around them. The floor
-    under the direct loop that no change of our Python can lower."""
-    import pybullet as p
-
-    from ulpes_sim.plant_model import Plant
-
-    plant = Plant(plant_params)
-    try:
-        # The plant's own handles: the calls are exactly those of apply_and_step's substeps.
-        c, body, joints, substeps = plant.client, plant.body, plant._joints, plant._substeps
-        set_torques, step, get_states = (p.setJointMotorControlArray, p.stepSimulation,
-                                         p.getJointStates)
-        torque_mode, unused, zero = p.TORQUE_CONTROL, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)
-        t0 = time.perf_counter()
-        for _ in range(steps * substeps):
-            set_torques(body, joints, torque_mode, unused, unused, zero, unused, unused, c)
-            step(c)
-            get_states(body, joints, c)
-        return (time.perf_counter() - t0) / steps * 1e6
-    finally:
-        plant.close()
 
 
 def graph_run(repo: Path, composition: str, record: bool, duration: float, out: Path,
