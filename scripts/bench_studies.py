@@ -13,8 +13,8 @@ Writes ``bench.md`` and ``bench.json``: per study and mode the wall time, the ru
 average before and after, and whether the serial and Ray results are equal (they must be: every
 run is deterministic).
 
-The default measurement is long (the Monte-Carlo alone is ~2 h serial on 2 cores): run it on a
-quiet machine.
+The default measurement is long (61 min on 2 cores at 63e818f, 34 of them the serial
+Monte-Carlo): run it on a quiet machine.
 """
 import sys
 from pathlib import Path
