@@ -6,7 +6,9 @@ rosbags, mcap_ros2, the ``mcap`` CLI and Foxglove read our bags as they read a r
 * MCAP profile ``ros2``; one schema per type, named ``pkg/msg/Type``, encoding ``ros2msg``, data =
   the complete message definition (:func:`message_definition`);
 * one channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles`` (YAML);
-* chunked, compressed messages (zstd/lz4 inside the MCAP, so metadata.yaml says compression none);
+* chunked, compressed messages (zstd/lz4 inside the MCAP, so metadata.yaml says compression none),
+  written by :class:`~ulpes_record.mcap_fast.FastWriter` (mcap-python's writer, its bytes, a
+  faster message path);
 * run information as MCAP metadata records and attachments (ours; readers ignore what they do not
   know), plus rosbag2's own ``rosbag2`` metadata record at close.
 
@@ -24,9 +26,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import yaml
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from . import __version__ as _pkg_version
+from .mcap_fast import FastWriter
 
 ROSBAG2_VERSION = 9
 STORAGE_ID = "mcap"
@@ -192,7 +195,7 @@ class BagWriter:
         self.mcap_path = self.folder / bag_file_name(self.folder)
         self._search_paths = search_paths
         self._file = open(self.mcap_path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size,
+        self._writer = FastWriter(self._file, chunk_size=chunk_size,
                               compression=COMPRESSIONS[compression])
         self._writer.start(profile="ros2", library=library)
         self._file.flush()
