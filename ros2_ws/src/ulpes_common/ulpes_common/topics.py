@@ -421,6 +421,48 @@ def create_graph_subscription(node, msg_type, topic: str, callback, qos=None, ra
     return node.create_subscription(
         msg_type, topic, callback, subscription_qos() if qos is None else qos,
         event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False), raw=raw)
+class PolledRawReader:
+    """A raw DDS reader that is taken from in batches (:meth:`take_all`, on a timer of its node)
+    instead of per message by the executor.
+
+    For a reader that needs every message but not at once (the recorder in its own process):
+    the EventsExecutor wakes its thread and runs a Python round trip for each message, ~40 µs a
+    message here, most of it the wake-up; a poll takes what arrived since the last one in one
+    loop. It is the same DDS reader (same QoS, matched and counted as any subscription), but not
+    one of the node's ``subscriptions``: destroy it with :meth:`destroy`."""
+
+    def __init__(self, node, msg_type, topic: str, callback, qos):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # loads the type support, as create_subscription does
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic,
+                                              qos.get_c_qos_profile())
+        self.topic_name, self.msg_type, self.callback = topic, msg_type, callback
+
+    def get_publisher_count(self) -> int:
+        with self.handle:
+            return self.handle.get_publisher_count()
+
+    def take_all(self, limit: int = 100_000) -> int:
+        """Hand every message the middleware holds (at most ``limit``) to the callback."""
+        taken = 0
+        callback, msg_type = self.callback, self.msg_type
+        with self.handle:
+            take = self.handle.take_message
+            while taken < limit:
+                got = take(msg_type, True)
+                if got is None:
+                    break
+                callback(got[0])
+                taken += 1
+        return taken
+
+    def destroy(self) -> None:
+        self.handle.destroy_when_not_in_use()
+
+
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds (the lock-step key; exact, no floats)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -177,6 +177,8 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
     for pub in (pub_clock, pub_inter, pub_cycle, pub_be):
         _wait_for(lambda pub=pub: pub.get_subscription_count() > 0, 15,
                   f"recorder on {pub.topic_name}")
+    # On sim time, its clock follows the /clock it records: no second (typed) /clock reader.
+    assert node.count_subscribers("/clock") == 1, node.get_subscriptions_info_by_topic("/clock")
 
     published: dict[str, list] = {"/clock": [], INTERACTION_TOPIC: [], "/ulpes/outer/cycle": [],
                                   "/itest/late": [], "/itest/listed_best_effort": []}

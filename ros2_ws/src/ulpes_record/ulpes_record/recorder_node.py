@@ -41,13 +41,13 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from ulpes_common import topics as graph
-from ulpes_common.node_runtime import make_executor
+from ulpes_common.node_runtime import detach_time_sources, make_executor, read_clock_raw
 from ulpes_common.paramspec import ParameterError, ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
 from .bag_process import ProcessBagSink
-from .bag_sink import BagSink
+from .bag_sink import CLOCK_TYPE, BagSink, leading_time_ns
 from .bag_writer import (
     COMPRESSIONS,
     DURATION_INFINITE,
@@ -105,6 +105,8 @@ RENAMED_PARAMS = {"output_dir": "bag.output_dir", "chunk_size": "bag.chunk_size"
 #: Subscriber history: deep enough that a 1 kHz topic can wait ~10 s for the writer thread.
 RECORDER_DEPTH = 10000
 _READY_PERIOD = 0.05   # s (wall) between checks of the ready condition
+_POLL_PERIOD = 0.005   # s (steady) between takes of a standalone recorder's readers: ~5
+                       # messages a topic at a 1 kHz step, far below RECORDER_DEPTH
 _DRAIN_IDLE = 0.2      # s without a message that means "middleware queues are empty"
 _DRAIN_MAX = 5.0       # s: give up draining after this long (a graph still publishing)
 _INFINITE_NS = 2147483647 * 1_000_000_000  # Fast DDS reports "infinite" as 2^31-1 s + ...
@@ -141,6 +143,18 @@ def requested_qos(publisher_profiles: list[QoSProfile]) -> QoSProfile:
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
+def _following_clock(put, set_sim_time):
+    """``put`` that also sets the node's sim time to each /clock payload it records."""
+
+    def put_and_follow(item: tuple[int, bytes]) -> None:
+        put(item)
+        ns = leading_time_ns(item[1])
+        if ns is not None:
+            set_sim_time(ns)
+
+    return put_and_follow
+
+
 class _Recording:
     """One recorded topic: its subscription and the sink key its bytes are queued under."""
 
@@ -161,7 +175,9 @@ class _Recording:
 
 
 class Recorder(Node):
-    def __init__(self):
+    """``standalone``: in a process of its own (``main``), where no host shares a time source."""
+
+    def __init__(self, *, standalone: bool = False):
         super().__init__("recorder")
         p = declare_parameters(self, PARAMETERS)
         refuse_undeclared(self, RENAMED_PARAMS)
@@ -199,6 +215,20 @@ class Recorder(Node):
         self._sink.start()
         self._live = start_live_server(self, p) if p["live.port"] >= 0 else None
 
+        # Standalone and on sim time, the node's clock follows the /clock it records: rclpy's
+        # TimeSource would add a second, typed /clock reader (one more delivery from the plant's
+        # process and a message conversion, every step). Hosted, the host shares its one source.
+        self._set_sim_time = None
+        # Standalone, the readers are taken on a timer, not per message (PolledRawReader).
+        self._polled: list = []
+        self._poll_timer = (self.create_timer(_POLL_PERIOD, self._poll,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+                            if standalone else None)
+        if standalone:
+            if any(name == graph.CLOCK for name, _ in wanted):
+                self._set_sim_time = detach_time_sources([self])
+            else:
+                read_clock_raw(self)
         self._recordings: dict[str, _Recording] = {}
         self._pending: dict[str, None] = {}  # listed without a type: wait for the graph
         self._ignored: set[str] = set()
@@ -274,7 +304,9 @@ class Recorder(Node):
 
     def _on_bytes(self, rec: _Recording):
         """The callback that records one payload of ``rec``'s topic."""
-        put = self._sink.put_clock if rec.type_name == "rosgraph_msgs/msg/Clock" else self._sink.put
+        put = self._sink.put_clock if rec.type_name == CLOCK_TYPE else self._sink.put
+        if rec.type_name == CLOCK_TYPE and rec.topic == graph.CLOCK and self._set_sim_time:
+            put = _following_clock(put, self._set_sim_time)
 
         def on_message(data: bytes, rec=rec, put=put, live=rec.live) -> None:
             if rec.key is None:
@@ -290,7 +322,10 @@ class Recorder(Node):
         qos = requested_qos(publisher_profiles)
         if rec.topic == graph.ROSOUT:
             qos.depth = 1000  # rcl's rosout publishers keep 1000 (transient local, 10 s lifespan)
-        if rec.subscription is not None:
+        if isinstance(rec.subscription, graph.PolledRawReader):
+            self._polled.remove(rec.subscription)
+            rec.subscription.destroy()
+        elif rec.subscription is not None:
             self.destroy_subscription(rec.subscription)
         rec.qos = qos
         record = self._on_bytes(rec)
@@ -313,8 +348,16 @@ class Recorder(Node):
                 else:
                     record(data)
 
+        if self._poll_timer is not None:
+            rec.subscription = graph.PolledRawReader(self, rec.msg_class, rec.topic, callback, qos)
+            self._polled.append(rec.subscription)
+            return
         rec.subscription = graph.create_graph_subscription(self, rec.msg_class, rec.topic,
                                                            callback, qos, raw=True, local=False)
+
+    def _poll(self) -> None:
+        for reader in self._polled:
+            reader.take_all()
 
     def _external_publishers(self, rec: _Recording) -> int:
         """Publishers of a tapped topic outside this process (a user's client, another graph)."""
@@ -411,6 +454,11 @@ class Recorder(Node):
 
     def finish(self) -> int:
         """Close the bag; log and return the number of messages written."""
+        if self.context.ok():
+            try:
+                self._poll()  # what arrived since the last poll
+            except Exception as exc:  # a reader already gone: close the bag all the same
+                self.get_logger().warn(f"last take before closing failed: {exc}")
         if self._live is not None:
             self._live.stop()
         for rec in self._recordings.values():
@@ -462,7 +510,7 @@ def main(args=None) -> None:
     node = None
     code = 0
     try:
-        node = Recorder()
+        node = Recorder(standalone=True)
         executor = make_executor("events")
         executor.add_node(node)
         try:
