@@ -6,9 +6,10 @@
 
 Runs the same window in a direct loop (plant model, outer loop, inner loop called in order, no
 middleware), the one-process graph and the per-node graph, each graph with and without recording,
-and prints wall time, real-time factor, µs per step, ratio to the direct loop and peak memory.
+and prints wall time, real-time factor, µs per step, ratio to the direct loop, CPU time per step
+(every process of the mode, all threads: run_sim's ``cpu_per_step_us``) and peak memory.
 ``--json FILE`` writes ``{"rows": [{"mode", "record", "wall_s", "rtf", "us_per_step",
-"ratio_to_direct", "peak_rss_mib"}, ...]}``. The code is ``ulpes_bringup.bench``.
+"ratio_to_direct", "cpu_us_per_step", "peak_rss_mib"}, ...]}``. The code is ``ulpes_bringup.bench``.
 """
 from __future__ import annotations
 

@@ -104,9 +104,11 @@ def test_bench_graph_prints_and_writes_the_table(tmp_path, ulpes_domain):
     assert [(r["mode"], r["record"]) for r in rows] == [
         ("direct", False), ("one-process", False), ("one-process", True), ("per-node", False),
         ("per-node", True)]
-    keys = {"mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", "peak_rss_mib"}
+    keys = {"mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", "cpu_us_per_step",
+            "peak_rss_mib"}
     for r in rows:
         assert set(r) == keys
+        assert r["cpu_us_per_step"] > 0, r  # measured for every mode (run_sim's summary)
         assert r["wall_s"] > 0 and r["rtf"] > 0 and r["us_per_step"] > 0 and r["peak_rss_mib"] > 0
         # wall_s has 4 decimals: the direct row of a 0.3 s window is only ~30 ms
         assert r["rtf"] == pytest.approx(0.3 / r["wall_s"], rel=1e-2)

@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 MODES = ("direct", "one-process", "per-node")
-COLUMNS = ("mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", "peak_rss_mib")
+COLUMNS = ("mode", "record", "wall_s", "rtf", "us_per_step", "ratio_to_direct", "cpu_us_per_step",
+           "peak_rss_mib")
 
 
 def scenario_parameters(scenario_file: Path, law: str = "uptac") -> dict:
@@ -35,7 +36,8 @@ def scenario_parameters(scenario_file: Path, law: str = "uptac") -> dict:
 
 
 def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dict:
-    """Run the window with no middleware; {'wall_s', 'steps', 'peak_rss_mib', 'final'}."""
+    """Run the window with no middleware; {'wall_s', 'cpu_s', 'steps', 'peak_rss_mib', 'final',
+    'physics_us'}."""
     from ulpes_control.inner_loop import InnerLoopController, inner_loop_params
     from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
     from ulpes_sim.bench_physics import physics_calls_us
@@ -55,7 +57,7 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
     applied_motor = (0.0, 0.0)
     previous = None
     measure, step = plant.measure, plant.apply_and_step
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         t = (k * dt_ns) * 1e-9  # the nodes' time: the stamp's integer ns, in s
         m = measure()
@@ -66,10 +68,10 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
                            m.patient_velocity, ref.assist_torque)
         previous = step(out.torque_saturated, tuple(ref.position), tuple(ref.velocity))
         applied_motor = previous.motor_torque
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     final = plant.measure()
     plant.close()
-    return {"wall_s": wall, "steps": steps,
+    return {"wall_s": wall, "cpu_s": cpu, "steps": steps,
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "final": {"exo_position": list(final.exo_position),
                       "patient_position": list(final.patient_position)},
@@ -78,7 +80,8 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
 
 def graph_run(repo: Path, composition: str, record: bool, duration: float, out: Path,
               domain: int | None, scenario: str = "case1", law: str = "uptac") -> dict:
-    """One run_sim run; {'wall_s', 'peak_rss_mib', 'status'} from its summary."""
+    """One run_sim run; {'wall_s', 'cpu_us_per_step', 'peak_rss_mib', 'status', 'writer_cpu_s'}
+    from its summary."""
     cmd = [sys.executable, str(repo / "scripts" / "run_sim.py"), "--scenario", scenario,
            "--law", law, "--duration", f"{duration:g}", "--composition", composition,
            "--out", str(out), "--quiet", "--no-plots"]
@@ -101,6 +104,7 @@ def graph_run(repo: Path, composition: str, record: bool, duration: float, out: 
         from ulpes_record.bag_reader import Bag
         writer_cpu = Bag(out / "bag").recording_info.get("writer_cpu_s")
     return {"wall_s": duration / rtf, "peak_rss_mib": summary.get("peak_graph_memory_mib"),
+            "cpu_us_per_step": summary.get("cpu_per_step_us", {}).get("total"),
             "status": summary.get("status"),
             "writer_cpu_s": float(writer_cpu) if writer_cpu else None}
 
@@ -173,23 +177,27 @@ def format_budget(parts: list[tuple[str, float]]) -> str:
 
 
 def row(mode: str, record: bool, wall_s: float, duration: float, steps: int,
-        floor_us: float | None, peak_rss_mib) -> dict:
+        floor_us: float | None, peak_rss_mib, cpu_us_per_step: float | None = None) -> dict:
+    """One table row. ``cpu_us_per_step``: CPU time of every process of the mode per step (all
+    threads, both cores): above ``us_per_step`` when work runs in parallel on the other core."""
     us = wall_s / steps * 1e6
     return {"mode": mode, "record": record, "wall_s": round(wall_s, 4),
             "rtf": round(duration / wall_s, 3), "us_per_step": round(us, 1),
             "ratio_to_direct": round(us / floor_us, 2) if floor_us else None,
+            "cpu_us_per_step": None if cpu_us_per_step is None else round(cpu_us_per_step, 1),
             "peak_rss_mib": None if peak_rss_mib is None else round(float(peak_rss_mib), 1)}
 
 
 def format_table(rows: list[dict]) -> str:
     head = f"{'mode':12s} {'record':6s} {'wall [s]':>9s} {'RTF':>7s} {'µs/step':>9s} " \
-           f"{'× direct':>9s} {'peak RSS [MiB]':>15s}"
+           f"{'× direct':>9s} {'CPU µs/step':>12s} {'peak RSS [MiB]':>15s}"
     lines = [head, "-" * len(head)]
     for r in rows:
         ratio = "-" if r["ratio_to_direct"] is None else f"{r['ratio_to_direct']:.2f}"
         rss = "-" if r["peak_rss_mib"] is None else f"{r['peak_rss_mib']:.0f}"
+        cpu = "-" if r.get("cpu_us_per_step") is None else f"{r['cpu_us_per_step']:.1f}"
         lines.append(f"{r['mode']:12s} {'yes' if r['record'] else 'no':6s} {r['wall_s']:9.2f} "
-                     f"{r['rtf']:7.2f} {r['us_per_step']:9.1f} {ratio:>9s} {rss:>15s}")
+                     f"{r['rtf']:7.2f} {r['us_per_step']:9.1f} {ratio:>9s} {cpu:>12s} {rss:>15s}")
     return "\n".join(lines)
 
 
@@ -250,7 +258,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         floor_us = d["wall_s"] / steps * 1e6
         physics_us = d.get("physics_us")
         rows.append(row("direct", False, d["wall_s"], args.duration, steps, floor_us,
-                        d["peak_rss_mib"]))
+                        d["peak_rss_mib"], d["cpu_s"] / steps * 1e6))
         print(format_table(rows).splitlines()[-1], flush=True)
     runs = {}
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
@@ -263,7 +271,7 @@ def main(argv=None, repo: Path | None = None) -> int:
                 g = runs[(mode, record)] = graph_run(repo, mode, record, args.duration, out,
                                                      args.domain)
                 rows.append(row(mode, record, g["wall_s"], args.duration, steps, floor_us,
-                                g["peak_rss_mib"]))
+                                g["peak_rss_mib"], g["cpu_us_per_step"]))
                 print(format_table(rows).splitlines()[-1], flush=True)
     budget = None
     if floor_us and ("one-process", True) in runs and not args.no_budget:

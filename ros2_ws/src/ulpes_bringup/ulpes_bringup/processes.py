@@ -31,6 +31,27 @@ def prepare_die_with_parent() -> None:
         _PRCTL.append(_load_prctl())
 
 
+def group_cpu_s(pgids) -> dict[int, float]:
+    """CPU time (user + system, s) used so far by the processes of each process group in
+    ``pgids``: a node's process and its children (the recorder's bag writer process), from one
+    scan of /proc. A group with no process in /proc is left out."""
+    wanted = set(pgids)
+    ticks: dict[int, int] = {}
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue  # gone meanwhile
+        pgid = int(fields[2])
+        if pgid in wanted:
+            ticks[pgid] = ticks.get(pgid, 0) + int(fields[11]) + int(fields[12])
+    hz = os.sysconf("SC_CLK_TCK")
+    return {pgid: t / hz for pgid, t in ticks.items()}
+
+
 class NodeProcess:
     """One node's process: its own process group, output to a log file (``log_dir/<log_name or
     name>.log``) and a tail buffer, SIGTERM when its parent dies."""

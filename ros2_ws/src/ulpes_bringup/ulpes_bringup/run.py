@@ -25,7 +25,7 @@ from ulpes_bringup.nodes import (
     node_command,
     process_plan,
 )
-from ulpes_bringup.processes import NodeProcess, stop_all
+from ulpes_bringup.processes import NodeProcess, group_cpu_s, stop_all
 
 
 class Progress:
@@ -284,6 +284,18 @@ def run_status(failure: tuple[str, str] | None, diverged: str | None,
     return "diverged" if diverged else "ok"
 
 
+def cpu_per_step_us(start: dict[str, float], end: dict[str, float], steps: int) -> dict:
+    """CPU time (user + system, all threads, the node's children included) per step of each
+    process alive at both ends of the stepping, and their ``total``: what a step costs the
+    machine, where wall time per step says what it costs the run (the two differ by what runs
+    in parallel on the other core and by the time nothing runs). /proc counts in clock ticks
+    (10 ms): over a 10 s run of 10 000 steps that is ±1 µs a step per process."""
+    per_node = {name: round((end[name] - start[name]) / steps * 1e6, 1)
+                for name in end if name in start}
+    per_node["total"] = round(sum(per_node.values()), 1)
+    return per_node
+
+
 def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None) -> dict:
     """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
     write it to ``out/summary.json``. ``steps``: the plant's own count of the steps it took;
@@ -439,6 +451,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     t_wall0 = time.monotonic()
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
+    cpu: dict[str, dict[str, float]] = {}  # "start"/"end" of the stepping: node -> CPU s
     link = None
     this_host = hosts.host_info(here, "joined" if args.join else "plant host")
     link_timeout = float(scenario.get("plant", "command.timeout", 2.0)) + JOIN_LINK_MARGIN
@@ -480,9 +493,16 @@ def main(argv=None, repo: Path | None = None) -> int:
             if first_dead() is not None:
                 break
 
+        def cpu_now() -> dict[str, float]:
+            by_group = group_cpu_s(n.proc.pid for n in nodes.values())
+            return {name: by_group[n.proc.pid] for name, n in nodes.items()
+                    if n.proc.pid in by_group}
+
         def watch_plant(line: str) -> None:
-            # Display only (progress bar, real-time factor): outcomes come from exit codes.
+            # Display only (progress bar, real-time factor, CPU time of the stepping): outcomes
+            # come from exit codes.
             if "start-up condition met" in line:
+                cpu["start"] = cpu_now()
                 progress.start()
             if "sim_time=" in line:
                 try:
@@ -490,6 +510,7 @@ def main(argv=None, repo: Path | None = None) -> int:
                 except ValueError:
                     pass
             if "run finished" in line:
+                cpu["end"] = cpu_now()
                 plant_summary["line"] = line.strip()
         main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
         if main_process in nodes and not args.join:
@@ -594,8 +615,10 @@ def main(argv=None, repo: Path | None = None) -> int:
     summary["peak_graph_memory_mib"] = round(memory["peak_graph_kib"] / 1024, 1)
     summary["peak_node_memory_mib"] = {k: round(v / 1024, 1)
                                        for k, v in memory["peak_node_kib"].items()}
-    finish_summary(summary, out, plots=not args.no_plots and status == 0,
-                   steps=_parse_steps(plant_summary.get("line", "")))
+    steps = _parse_steps(plant_summary.get("line", ""))
+    if steps and "start" in cpu and "end" in cpu:
+        summary["cpu_per_step_us"] = cpu_per_step_us(cpu["start"], cpu["end"], steps)
+    finish_summary(summary, out, plots=not args.no_plots and status == 0, steps=steps)
     _print_summary(summary)
     if summary.get("recording_gaps"):
         print("run_sim: the recording is incomplete: " + "; ".join(summary["recording_gaps"])
@@ -699,6 +722,10 @@ def _print_summary(summary: dict) -> None:
     lines.append(f"  {'wall time [s]':30s} {summary['wall_time']:.1f}")
     for node, host in (summary.get("hosts") or {}).items():
         lines.append(f"  {'ran on: ' + node:30s} {host}")
+    if summary.get("cpu_per_step_us"):
+        per = summary["cpu_per_step_us"]
+        parts = ", ".join(f"{k} {v:.0f}" for k, v in per.items() if k != "total")
+        lines.append(f"  {'CPU per step [µs]':30s} {per['total']:.0f} ({parts})")
     if summary.get("peak_graph_memory_mib"):
         lines.append(f"  {'peak memory of the graph':30s} "
                      f"{summary['peak_graph_memory_mib']:.0f} MiB")
