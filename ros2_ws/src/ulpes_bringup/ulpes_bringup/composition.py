@@ -128,11 +128,12 @@ class Host:
         """One sim-time source for the process: the hosted plant's /clock publications set the
         ROS clock of every hosted node on sim time, in place of rclpy's TimeSource and typed
         /clock reader per node (node_runtime.detach_time_sources). The plant still publishes
-        /clock for everyone outside; without a hosted plant each node gets a raw reader."""
+        /clock for everyone outside; without a hosted plant each node gets what it would get
+        in a process of its own (``node_runtime.attach_sim_clock``)."""
         plant = self.nodes.get("plant")
         if plant is None:
             for node in self.nodes.values():
-                self._runtime.read_clock_raw(node)
+                self._runtime.attach_sim_clock(node)
             return
         set_sim_time = self._runtime.detach_time_sources(self.nodes.values())
         if set_sim_time is not None:

@@ -90,3 +90,36 @@ def test_shared_sim_time_sets_every_clock_and_drives_their_timers(ulpes_domain, 
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_attach_sim_clock_gives_a_lock_step_node_its_steps_and_others_a_raw_reader(ulpes_domain,
+                                                                                   monkeypatch):
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    class StepNode(Node):
+        SIM_CLOCK_FROM_STEPS = True
+        set_sim_time = None
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ulpes_domain.id)
+    on_sim = [Parameter("use_sim_time", value=True)]
+    steps = StepNode("steps", context=ctx, parameter_overrides=on_sim)
+    other = rclpy.create_node("other", context=ctx, parameter_overrides=on_sim)
+    wall = StepNode("wall", context=ctx)
+    try:
+        assert node_runtime.attach_sim_clock(steps) == "steps"
+        assert node_runtime.attach_sim_clock(other) == "clock"
+        assert node_runtime.attach_sim_clock(wall) is None and wall.set_sim_time is None
+        # no /clock reader of any kind for the lock-step node; one raw reader for the other
+        assert steps._time_source._clock_sub is None
+        assert not [s for s in steps.subscriptions if s.topic_name == topics.CLOCK]
+        assert [s.raw for s in other.subscriptions if s.topic_name == topics.CLOCK] == [True]
+        steps.set_sim_time(3_000_000_001)
+        assert steps.get_clock().now().nanoseconds == 3_000_000_001
+    finally:
+        for node in (steps, other, wall):
+            node.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -145,6 +145,27 @@ def read_clock_raw(node) -> bool:
     return True
 
 
+def attach_sim_clock(node) -> str | None:
+    """Give a node on sim time its clock source, the cheapest that is exact for it, and say
+    which: ``"steps"`` for a node that declares ``SIM_CLOCK_FROM_STEPS`` (a lock-step
+    controller: its ROS clock is set to the stamp of each step it answers, through its
+    ``set_sim_time`` attribute; no /clock reader at all), ``"clock"`` for any other (a raw /clock
+    reader, :func:`read_clock_raw`), None for a node not on sim time.
+
+    Why: a /clock reader in another process than the plant costs both sides a delivery every
+    step (per-node, 10 s, 3 alternated pairs: dropping the outer and inner loop's readers took
+    1 324-1 397 -> 1 259-1 316 µs of CPU a step off the graph). A lock-step controller already
+    reads the step's stamp, which is the plant's sim time of that step; between two answers its
+    clock stays at the last one, where /clock would already say the next step."""
+    if getattr(node, "SIM_CLOCK_FROM_STEPS", False):
+        set_sim_time = detach_time_sources([node])
+        if set_sim_time is None:
+            return None
+        node.set_sim_time = set_sim_time
+        return "steps"
+    return "clock" if read_clock_raw(node) else None
+
+
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,
              args=None) -> int:
     """Create the node with ``factory`` inside an initialised context and spin it until done.
@@ -167,7 +188,7 @@ def run_node(factory: Callable[[], object], executor_kind: str | None = None,
     node = None
     try:
         node = factory()
-        read_clock_raw(node)
+        attach_sim_clock(node)
         kind = executor_kind or getattr(node, "executor_kind", "events")
         executor = make_executor(kind)
         executor.add_node(node)

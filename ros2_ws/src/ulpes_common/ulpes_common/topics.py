@@ -68,7 +68,8 @@ class Topic:
 #: gates (:func:`startup_topics`) and the README's graph table are made from. A node can publish
 #: only a topic listed here; ``tests/test_graph_topics.py`` compares it with the live graph.
 PUBLISHED = (
-    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "plant", PER_STEP, "all (sim time)", raw=True),
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", "plant", PER_STEP, "recorder, nodes on sim time "
+          "(not the outer and inner loop: their clock is the step they answer)", raw=True),
     Topic(EXO_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP, "inner loop",
           raw=True),
     Topic(PATIENT_JOINT_STATES, "sensor_msgs/msg/JointState", "plant", PER_STEP,

@@ -41,6 +41,10 @@ _ZERO = (0.0, 0.0)
 
 
 class InnerLoopNode(Node):
+    #: On sim time, the ROS clock is the stamp of the step last answered (set_sim_time), not a
+    #: /clock reader (node_runtime.attach_sim_clock).
+    SIM_CLOCK_FROM_STEPS = True
+    set_sim_time = None
     def __init__(self):
         super().__init__("inner_loop")
         # The law modules first: the laws they register decide the rest of the table.
@@ -127,6 +131,8 @@ class InnerLoopNode(Node):
         ref = inbox.get("reference", stamp)
         if ref is None and self._reference_publishers() > 0:
             return
+        if self.set_sim_time is not None:
+            self.set_sim_time(stamp)
         out = self.controller.update(
             stamp * 1e-9, exo.position, exo.velocity, exo.effort, patient.position,
             patient.velocity, ref.assist_torque if ref is not None else _ZERO)

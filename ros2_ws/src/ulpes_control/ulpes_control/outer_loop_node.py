@@ -28,6 +28,10 @@ NODE_PARAMS = (
 
 
 class OuterLoopNode(Node):
+    #: On sim time, the ROS clock is the stamp of the step last answered (set_sim_time), not a
+    #: /clock reader (node_runtime.attach_sim_clock).
+    SIM_CLOCK_FROM_STEPS = True
+    set_sim_time = None
     def __init__(self):
         super().__init__("outer_loop")
         p = declare_parameters(self, NODE_PARAMS + OUTER_LOOP_PARAMS)
@@ -101,6 +105,8 @@ class OuterLoopNode(Node):
                     return False
             else:
                 self.controller.record_interaction(previous.assist_torque, previous.muscle_torque)
+        if self.set_sim_time is not None:
+            self.set_sim_time(stamp)
         out = self.controller.update(stamp * 1e-9, patient.position, patient.velocity)
         self._pub_reference.publish(self._reference_encoder.encode(
             stamp, out.cycle, out.cycle_duration, out.cycle_time,
