@@ -86,18 +86,28 @@ class FastWriter(Writer):
         self._chunks = self._Writer__chunk_builder = _ChunkBuilder()
         self._statistics = self._Writer__statistics
         self._chunk_size = self._Writer__chunk_size
-        self._finalize_chunk = self._Writer__finalize_chunk
+        self._finalize_chunk = self._Writer__finalize_chunk  # ours, below
+
+    def _Writer__finalize_chunk(self) -> None:
+        """The stock writer's chunk finalisation (every caller of it, ``finish`` and ``flush``
+        included, resolves this name on the instance), after folding the chunk's time range into
+        the file's statistics: the same minimum and maximum the stock ``add_message`` keeps per
+        message, taken once a chunk."""
+        chunk, stats = self._chunks, self._statistics
+        if chunk.num_messages:
+            if stats.message_count == chunk.num_messages:  # the file's first messages
+                stats.message_start_time = chunk.message_start_time
+            elif chunk.message_start_time < stats.message_start_time:
+                stats.message_start_time = chunk.message_start_time
+            if chunk.message_end_time > stats.message_end_time:
+                stats.message_end_time = chunk.message_end_time
+        Writer._Writer__finalize_chunk(self)
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:
-        """What the stock ``add_message`` and ``ChunkBuilder.add_message`` do, in one call."""
+        """What the stock ``add_message`` and ``ChunkBuilder.add_message`` do, in one call (the
+        file's time range is kept per chunk: ``_Writer__finalize_chunk``)."""
         stats = self._statistics
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        elif log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
         chunk = self._chunks
