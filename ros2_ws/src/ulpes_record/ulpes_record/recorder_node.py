@@ -452,6 +452,12 @@ class Recorder(Node):
     def total_received(self) -> int:
         return sum(r.received for r in self._recordings.values())
 
+    def destroy_node(self) -> None:
+        for reader in self._polled:  # not the node's own subscriptions: rclpy does not know them
+            reader.destroy()
+        self._polled.clear()
+        super().destroy_node()
+
     def finish(self) -> int:
         """Close the bag; log and return the number of messages written."""
         if self.context.ok():
