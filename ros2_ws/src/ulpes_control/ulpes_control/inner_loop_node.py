@@ -45,6 +45,7 @@ class InnerLoopNode(Node):
     #: /clock reader (node_runtime.attach_sim_clock).
     SIM_CLOCK_FROM_STEPS = True
     set_sim_time = None
+
     def __init__(self):
         super().__init__("inner_loop")
         # The law modules first: the laws they register decide the rest of the table.

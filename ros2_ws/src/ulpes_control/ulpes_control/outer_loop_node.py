@@ -32,6 +32,7 @@ class OuterLoopNode(Node):
     #: /clock reader (node_runtime.attach_sim_clock).
     SIM_CLOCK_FROM_STEPS = True
     set_sim_time = None
+
     def __init__(self):
         super().__init__("outer_loop")
         p = declare_parameters(self, NODE_PARAMS + OUTER_LOOP_PARAMS)
