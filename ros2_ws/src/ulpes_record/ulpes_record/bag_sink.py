@@ -100,8 +100,9 @@ class SinkQueue:
                                              list(offered_qos_profiles))))
         return key
 
-    def put_clock(self, item: tuple[int, bytes]) -> None:
-        """:meth:`put` for /clock: also notes the wall time of arrival (real-time factor)."""
+    def put_clock(self, item: tuple[int, bytes]) -> int | None:
+        """:meth:`put` for /clock: also notes the wall time of arrival (real-time factor).
+        Returns the clock value in ns (None: a payload too short to hold one)."""
         sim_ns = leading_time_ns(item[1])
         if sim_ns is not None:
             entry = (time.monotonic(), sim_ns)
@@ -110,6 +111,7 @@ class SinkQueue:
             else:
                 self.clock_span[1] = entry
         self._queue.append(item)
+        return sim_ns
 
     @property
     def backlog(self) -> int:

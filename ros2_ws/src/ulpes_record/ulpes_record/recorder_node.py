@@ -47,7 +47,7 @@ from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
 from .bag_process import ProcessBagSink
-from .bag_sink import CLOCK_TYPE, BagSink, leading_time_ns
+from .bag_sink import CLOCK_TYPE, BagSink
 from .bag_writer import (
     COMPRESSIONS,
     DURATION_INFINITE,
@@ -143,12 +143,12 @@ def requested_qos(publisher_profiles: list[QoSProfile]) -> QoSProfile:
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
-def _following_clock(put, set_sim_time):
-    """``put`` that also sets the node's sim time to each /clock payload it records."""
+def _following_clock(put_clock, set_sim_time):
+    """``put_clock`` that also sets the node's sim time to each /clock payload it records
+    (from the value ``put_clock`` read already)."""
 
     def put_and_follow(item: tuple[int, bytes]) -> None:
-        put(item)
-        ns = leading_time_ns(item[1])
+        ns = put_clock(item)
         if ns is not None:
             set_sim_time(ns)
 
