@@ -201,6 +201,12 @@ def test_sigint_gives_a_complete_byte_exact_bag(tmp_path, start_recorder, ros_no
             published["/ulpes/outer/cycle"].append(cr)
         if k % 50 == 0:
             time.sleep(0.005)  # let a burst drain, like a lock-step graph would
+    # The recorder holds every reliable sample of the burst before the best-effort ones go out:
+    # a best-effort sample that finds the shared-memory queue still full of the burst (a loaded
+    # machine: the recorder's receive thread behind) is gone for good, by its QoS.
+    from rclpy.duration import Duration
+    for pub in (pub_clock, pub_inter, pub_cycle):
+        assert pub.wait_for_all_acked(Duration(seconds=30)), f"{pub.topic_name} not acked"
     for i in range(20):
         s = String(data=f"best effort {i}")
         pub_be.publish(s)
