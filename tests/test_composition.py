@@ -174,3 +174,20 @@ def test_an_outside_publisher_on_a_recorded_topic_is_in_the_one_process_bag(proc
     assert np.array_equal(np.round(ours * 1e9).astype(np.int64),
                           np.arange(len(ours), dtype=np.int64) * 1_000_000)
     assert list(cols["/outside/notes"]["data"]) == [f"note {k}" for k in range(30)]
+
+
+def test_an_outside_reader_that_joins_a_one_process_run_midway_gets_every_step_on(ulpes_graph):
+    """Every reader of the run is hosted, so the per-step writers go to DDS only while a reader
+    outside the process is matched (topics.contained_topics): a reader that joins mid-run gets
+    the steps from its match on (no replay of those written while nobody outside listened),
+    and the hosted recorder gets every step."""
+    nodes = ["recorder", "outer_loop", "inner_loop", "plant"]
+    with ulpes_graph(nodes=nodes, duration=8.0, composition="one-process") as g:
+        assert g.wait_for_step(1000) >= 1000
+        first = g.wait_for_topic("/ulpes/inner/state", count=1, timeout=60)
+        last = g.wait_for_topic("/ulpes/inner/state", count=200, timeout=60)
+        g.wait_for_end()
+    stamp = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in (first, last)]
+    assert 1.0 <= stamp[0] < stamp[1], stamp   # live steps, after the reader joined
+    assert g.run.ok, g.run.status
+    assert g.run.metrics["missing_steps"]["/ulpes/inner/state"] == 0

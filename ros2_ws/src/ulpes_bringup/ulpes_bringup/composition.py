@@ -7,9 +7,12 @@ no intra-process transport, so the host gives its nodes one (``ulpes_common.topi
 enable_local_delivery``): a per-step message from a hosted publisher to a hosted reader goes
 through an in-process queue, in publication order, while the same bytes still go out over DDS to
 every reader outside the process (a user's node, Foxglove, ``ros2 bag record``). No step waits
-for the operating system to wake another process, or for DDS.
+for the operating system to wake another process, or for DDS. A per-step topic that only hosted
+nodes of the run read (``topics.contained_topics``) goes to DDS while an outside reader is
+matched, not before: such a reader gets every step from its match on, and a transient-local one
+no replay of the steps published while nobody outside listened.
 
-    python -m ulpes_bringup.composition [--nodes outer_loop,inner_loop,plant]
+    python -m ulpes_bringup.composition [--nodes outer_loop,inner_loop,plant] [--unrecorded]
                                         [--ros-args --params-file params.yaml]
 
 run_sim starts it for ``--composition one-process``. Guarantees, as in the per-node graph:
@@ -70,7 +73,7 @@ def failing_node(tb, nodes: dict) -> str | None:
 class Host:
     """Creates the nodes in one context, spins them on one executor, shuts them down in order."""
 
-    def __init__(self, names, args=None):
+    def __init__(self, names, args=None, unrecorded: bool = False):
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -78,6 +81,7 @@ class Host:
 
         self._rclpy, self._runtime = rclpy, node_runtime
         self.names = [n for n in NODE_CLASSES if n in names]
+        self.unrecorded = unrecorded
         # Our own signal handling (as the recorder's): rclpy's would shut the context down at
         # once, before the controllers answered the last state and the bag was closed.
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -108,9 +112,10 @@ class Host:
         # The raw topics the hosted nodes publish reach the hosted readers in-process (topics.
         # enable_local_delivery), and a hosted recorder takes them at their publishers (topics.
         # add_local_tap): no DDS reader, take or dispatch per message inside the process. DDS
-        # still carries every message to readers outside it.
+        # still carries every message to readers outside it (on the per-step topics that only
+        # hosted nodes read, once such a reader is matched: topics.contained_topics).
         from ulpes_common import topics
-        topics.enable_local_delivery(self.names)
+        topics.enable_local_delivery(self.names, recorder_elsewhere=not self.unrecorded)
         for name in self.names:
             try:
                 self.nodes[name] = node_class(name)()
@@ -265,12 +270,15 @@ def main(argv=None) -> None:
                                  description=__doc__.strip().splitlines()[0])
     ap.add_argument("--nodes", default=",".join(DEFAULT_NODES),
                     help="comma-separated nodes to host, of: " + ", ".join(NODE_CLASSES))
+    ap.add_argument("--unrecorded", action="store_true",
+                    help="the run has no recorder (run_sim --no-record): without it, a run "
+                         "whose recorder is not hosted here is taken to record elsewhere")
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.nodes.split(",") if n.strip()]
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown or not names:
         ap.error(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
-    sys.exit(Host(names, [sys.argv[0]] + ros_args).run())
+    sys.exit(Host(names, [sys.argv[0]] + ros_args, unrecorded=args.unrecorded).run())
 
 
 if __name__ == "__main__":

@@ -84,9 +84,12 @@ GRAPH_NODES = ("outer_loop", "inner_loop", "plant")
 
 
 def graph_command(nodes, params_file: str | Path | None = None,
-                  ros_args: list[str] = ()) -> list[str]:
-    """argv that runs ``nodes`` in one process (ulpes_bringup.composition)."""
+                  ros_args: list[str] = (), unrecorded: bool = False) -> list[str]:
+    """argv that runs ``nodes`` in one process (ulpes_bringup.composition); ``unrecorded``: the
+    run has no recorder anywhere (composition's ``--unrecorded``)."""
     args = [sys.executable, "-m", "ulpes_bringup.composition", "--nodes", ",".join(nodes)]
+    if unrecorded:
+        args.append("--unrecorded")
     return args + _ros_args(params_file, [a for a in ros_args if a != "--ros-args"])
 
 
@@ -113,5 +116,5 @@ def process_plan(composition: str, params_file, record: bool,
     elif "recorder" in here:
         plan.append(("recorder", node_command("recorder", params_file)))
     if hosted:
-        plan.append((GRAPH_PROCESS, graph_command(hosted, params_file)))
+        plan.append((GRAPH_PROCESS, graph_command(hosted, params_file, unrecorded=not record)))
     return plan

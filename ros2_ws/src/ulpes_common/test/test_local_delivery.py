@@ -198,3 +198,71 @@ def test_raw_topic_publishers_send_bytes_to_the_native_handle_without_local_deli
     # A topic the graph publishes as message objects keeps rclpy's own publisher.
     assert topics.create_table_publisher(plant, None, topics.DIAGNOSTICS) is \
         plant.publishers[topics.DIAGNOSTICS]
+
+
+def test_contained_topics_are_the_per_step_topics_no_reader_outside_the_process_needs():
+    every = {topics.CLOCK, topics.EXO_JOINT_STATES, topics.PATIENT_JOINT_STATES,
+             topics.INTERACTION, topics.ASSIST_REFERENCE, topics.TORQUE_COMMAND,
+             topics.INNER_STATE}
+    graph = ["outer_loop", "inner_loop", "plant"]
+    assert topics.contained_topics(graph + ["recorder"]) == every
+    assert topics.contained_topics(graph, recorder_elsewhere=False) == every
+    # A recorder that may run in another process reads every topic: none is contained.
+    assert topics.contained_topics(graph) == frozenset()
+    # The controllers on another host: the plant's state and interaction have readers there,
+    # /clock only the hosted recorder.
+    assert topics.contained_topics(["plant", "recorder"]) == {topics.CLOCK}
+    # The plant elsewhere: what it reads (command, reference) leaves the process.
+    assert topics.contained_topics(["outer_loop", "inner_loop", "recorder"]) == \
+        {topics.INNER_STATE}
+    # Not per step: markers, /tf, the cycle report, the path.
+    assert topics.TF not in topics.contained_topics(graph + ["recorder"])
+
+
+def test_a_contained_topic_goes_to_dds_only_while_an_outside_reader_is_matched():
+    topics._local = None
+    try:
+        topics.enable_local_delivery(["outer_loop", "inner_loop", "plant", "recorder"])
+        plant, outer = _Node("plant"), _Node("outer_loop")
+        got = []
+        topics.create_graph_subscription(outer, None, topics.INTERACTION, got.append, raw=True)
+        pub = topics.create_table_publisher(plant, None, topics.INTERACTION)
+        dds = plant.publishers[topics.INTERACTION]
+        pub.publish(b"0")
+        dds.matched = 1                       # a reader outside the process matched
+        pub.publish(b"1")
+        pub.publish(b"2")
+        dds.matched = 0                       # and left
+        pub.publish(b"3")
+        assert dds.sent == [b"1", b"2"]
+        topics.drain_local()
+        assert got == [b"0", b"1", b"2", b"3"]  # the hosted reader gets every step
+        assert pub.get_subscription_count() == 1  # what the start-up gates count: unchanged
+        # The same publisher with the recorder possibly elsewhere writes every payload.
+        topics._local = None
+        topics.enable_local_delivery(["outer_loop", "inner_loop", "plant"])
+        plant = _Node("plant")
+        pub = topics.create_table_publisher(plant, None, topics.INTERACTION)
+        pub.publish(b"0")
+        assert plant.publishers[topics.INTERACTION].sent == [b"0"]
+    finally:
+        topics._local = None
+
+
+def test_the_match_count_comes_from_the_native_handle_when_there_is_one():
+    class Handle(_Handle):
+        def __init__(self):
+            super().__init__()
+            self.matched = 0
+
+        def get_subscription_count(self):
+            return self.matched
+
+    dds = _DdsPublisher(topics.CLOCK)
+    dds.handle = Handle()
+    dds.matched = 5  # the wrapper's count is not the one read
+    pub = topics.RawPublisher(dds, contained=True)
+    pub.publish(b"a")
+    dds.handle.matched = 1
+    pub.publish(b"b")
+    assert dds.handle.raw == [b"b"]

@@ -227,7 +227,8 @@ def create_table_publisher(node, msg_type, topic: str):
         return RawPublisher(publisher)
     _local.publishers.setdefault(topic, []).append((node.get_name(), node.get_namespace()))
     return RawPublisher(publisher, _local.taps.setdefault(topic, []),
-                        _local.readers.setdefault(topic, []), _local)
+                        _local.readers.setdefault(topic, []), _local,
+                        contained=topic in _local.contained)
 
 
 def raw_sender(publisher):
@@ -240,6 +241,13 @@ def raw_sender(publisher):
     return send if send is not None else publisher.publish
 
 
+def _native_subscription_count(publisher):
+    """The DDS match count of an rclpy Publisher, from its native handle (0.3 µs; rclpy's
+    wrapper takes 1.1 µs); a stand-in's own ``get_subscription_count`` without one."""
+    count = getattr(getattr(publisher, "handle", None), "get_subscription_count", None)
+    return count if count is not None else publisher.get_subscription_count
+
+
 class RawPublisher:
     """The publisher of a raw topic (:func:`create_table_publisher`): publishes CDR bytes only
     (``ulpes_common.cdr_messages``), straight to the native handle (:func:`raw_sender`).
@@ -249,20 +257,32 @@ class RawPublisher:
     in-process readers (:func:`enable_local_delivery`): no DDS delivery, take or executor
     dispatch for them. DDS still carries every payload to readers outside the process. Anything
     else of rclpy's Publisher is the wrapped one's, except that the subscription count includes
-    the in-process readers."""
+    the in-process readers.
+
+    ``contained`` (a per-step topic whose every reader in the run is hosted here,
+    :func:`contained_topics`): a payload goes to DDS only while a reader outside the process is
+    matched. A DDS write costs ~5-7 µs on the graph's thread even with no reader, seven a step.
+    A volatile reader that joins later sees exactly what it would have seen: the steps from its
+    match on. What differs is a transient-local reader that joins mid-run: the writer's history
+    holds only what was written while someone outside listened, so it gets no replay of the
+    steps before. No lock-step node and no recorder of the run can be such a reader (they are
+    hosted), so neither start-up nor the bag depends on that history."""
 
     __slots__ = ("_publisher", "_readers", "publish")
 
-    def __init__(self, publisher, taps: list = (), readers: list = (), local=None):
+    def __init__(self, publisher, taps: list = (), readers: list = (), local=None,
+                 contained: bool = False):
         self._publisher, self._readers = publisher, readers
         send = raw_sender(publisher)
         queue = local.queue if local is not None else None
+        matched = _native_subscription_count(publisher) if contained else None
 
         def publish(data: bytes) -> None:
             if type(data) is not bytes:
                 raise TypeError(f"{publisher.topic_name} is a raw topic: publish its CDR bytes "
                                 "(ulpes_common.cdr_messages), not a message object")
-            send(data)
+            if matched is None or matched():
+                send(data)
             for tap in taps:
                 tap(data)
             if readers:
@@ -304,6 +324,7 @@ class LocalDelivery:
         self.readers: dict[str, list] = {}     # topic -> in-process readers' callbacks(bytes)
         self.reader_nodes: dict[str, list] = {}  # topic -> names of the nodes of those readers
         self.delivered: frozenset = frozenset()  # topics read in-process (publisher hosted)
+        self.contained: frozenset = frozenset()  # per-step topics all of whose readers are here
         self.queue = collections.deque()       # (callback, bytes) not yet delivered
         self.draining = False
         self.wake = None                       # called when the queue stops being empty
@@ -344,19 +365,43 @@ def enable_local_taps() -> None:
         _local = LocalDelivery()
 
 
-def enable_local_delivery(hosted_nodes, wake=None) -> None:
+def contained_topics(hosted_nodes, recorder_elsewhere: bool = True) -> frozenset:
+    """The per-step raw topics that a process hosting ``hosted_nodes`` publishes and that every
+    reader of the run reads in that process: the table's readers (:data:`SUBSCRIBED`) and the
+    recorder, which reads every topic, unless ``recorder_elsewhere`` is False (the run has no
+    recorder, or hosts it). Their publishers write to DDS only while a reader outside the
+    process is matched (:class:`RawPublisher`). A topic with a lock-step reader or the recorder
+    in another process is never one of them: that reader relies on the writer's
+    transient-local history when discovery matches it late."""
+    hosted = set(hosted_nodes)
+    result = []
+    for t in PUBLISHED:
+        if not (t.raw and t.rate == PER_STEP and t.publisher in hosted):
+            continue
+        readers = {node for node, inputs in SUBSCRIBED.items() if t.name in inputs}
+        if recorder_elsewhere or "recorder" in hosted:
+            readers.add("recorder")
+        if readers <= hosted:
+            result.append(t.name)
+    return frozenset(result)
+
+
+def enable_local_delivery(hosted_nodes, wake=None, recorder_elsewhere: bool = True) -> None:
     """In-process delivery for a process that hosts ``hosted_nodes`` (the one-process graph):
     the raw topics those nodes publish reach this process's readers through a queue instead of
     DDS (:func:`drain_local` delivers; ``wake()`` is called when it becomes non-empty).
     Call before the nodes are created. rclpy has no intra-process transport; this is what a
     C++ component container's intra-process communication does for the topics it owns.
 
-    Readers outside the process still get every payload over DDS. A second publisher of one of
+    Readers outside the process still get every payload over DDS; on the
+    :func:`contained_topics` (``recorder_elsewhere``: whether the run may have a recorder that
+    is not among ``hosted_nodes``), once they are matched. A second publisher of one of
     these topics *outside* the process is not heard by this process's nodes (the recorder
     still records it)."""
     enable_local_taps()
     hosted = set(hosted_nodes)
     _local.delivered = frozenset(t.name for t in PUBLISHED if t.raw and t.publisher in hosted)
+    _local.contained = contained_topics(hosted, recorder_elsewhere)
     _local.wake = wake
 
 
