@@ -10,10 +10,13 @@ _COSTS = {case: {"encode": 1.0, "bytes/none": 2.0, "bytes/1 local": 3.0}
           for case in set(bench._CASE_OF.values())}
 
 
-def test_the_parts_add_up_to_the_recorded_step_and_the_physics_row_is_inside_the_model():
-    parts = bench.step_budget(100.0, 300.0, 350.0, 2.0, 1000, _COSTS, physics_us=60.0)
+def test_the_parts_add_up_to_the_recorded_step_and_the_physics_rows_are_inside_the_model():
+    parts = bench.step_budget(100.0, 300.0, 350.0, 2.0, 1000, _COSTS, physics_us=50.0,
+                              physics_in_loop_us=60.0)
     names = [name for name, _ in parts]
     assert names[1].startswith(bench.SUB_ROW), "the physics calls sit under the model"
+    assert names[2].startswith(bench.SUB_ROW)
+    assert [us for _, us in parts[1:3]] == [60.0, 50.0], "in the loop first, then alone"
     us = dict(parts)
     assert us["building and publishing the per-step messages"] == pytest.approx(7 * 3.0)
     # 1 µs a reader: the plant's per-step topics read by the hosted nodes (topics.SUBSCRIBED)

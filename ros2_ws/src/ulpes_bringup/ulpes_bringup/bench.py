@@ -37,10 +37,11 @@ def scenario_parameters(scenario_file: Path, law: str = "uptac") -> dict:
 
 def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dict:
     """Run the window with no middleware; {'wall_s', 'cpu_s', 'steps', 'peak_rss_mib', 'final',
-    'physics_us'}."""
+    'physics_us', 'physics_in_loop_us'}: the physics engine's calls per step alone
+    (``physics_calls_us``) and inside a second, shorter run of this loop (``timed_physics``)."""
     from ulpes_control.inner_loop import InnerLoopController, inner_loop_params
     from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
-    from ulpes_sim.bench_physics import physics_calls_us
+    from ulpes_sim.bench_physics import physics_calls_us, timed_physics
     from ulpes_sim.plant_model import PLANT_PARAMS, Plant
 
     p = scenario_parameters(scenario_file, law)
@@ -49,15 +50,37 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
         names = {s.name for s in specs}
         return {k: v for k, v in p[section].items() if k in names}
 
-    plant = Plant(pick("plant", PLANT_PARAMS), seed=int(p["plant"].get("seed", 0)))
-    outer = OuterLoopController(pick("outer_loop", OUTER_LOOP_PARAMS))
-    inner = InnerLoopController(pick("inner_loop", inner_loop_params()))
-    dt_ns = int(round(plant.dt * 1e9))
+    def model():
+        return (Plant(pick("plant", PLANT_PARAMS), seed=int(p["plant"].get("seed", 0))),
+                OuterLoopController(pick("outer_loop", OUTER_LOOP_PARAMS)),
+                InnerLoopController(pick("inner_loop", inner_loop_params())))
+
+    plant, outer, inner = model()
     steps = int(round(duration / plant.dt))
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    _run_model(plant, outer, inner, steps)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    final = plant.measure()
+    plant.close()
+    in_loop_steps = min(steps, 5000)
+    with timed_physics() as timed:
+        plant, outer, inner = model()
+        _run_model(plant, outer, inner, in_loop_steps)
+        plant.close()
+    return {"wall_s": wall, "cpu_s": cpu, "steps": steps,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "final": {"exo_position": list(final.exo_position),
+                      "patient_position": list(final.patient_position)},
+            "physics_us": physics_calls_us(pick("plant", PLANT_PARAMS), in_loop_steps),
+            "physics_in_loop_us": timed.ns / in_loop_steps / 1e3}
+
+
+def _run_model(plant, outer, inner, steps: int) -> None:
+    """``steps`` steps of the plant and both controllers, exchanging what the nodes exchange."""
+    dt_ns = int(round(plant.dt * 1e9))
     applied_motor = (0.0, 0.0)
     previous = None
     measure, step = plant.measure, plant.apply_and_step
-    t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         t = (k * dt_ns) * 1e-9  # the nodes' time: the stamp's integer ns, in s
         m = measure()
@@ -68,14 +91,6 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
                            m.patient_velocity, ref.assist_torque)
         previous = step(out.torque_saturated, tuple(ref.position), tuple(ref.velocity))
         applied_motor = previous.motor_torque
-    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    final = plant.measure()
-    plant.close()
-    return {"wall_s": wall, "cpu_s": cpu, "steps": steps,
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            "final": {"exo_position": list(final.exo_position),
-                      "patient_position": list(final.patient_position)},
-            "physics_us": physics_calls_us(pick("plant", PLANT_PARAMS), min(steps, 5000))}
 
 
 def graph_run(repo: Path, composition: str, record: bool, duration: float, out: Path,
@@ -137,7 +152,8 @@ SUB_ROW = "  of which "
 
 def step_budget(direct_us: float, graph_us: float, recorded_us: float,
                 writer_cpu_s: float | None, steps: int, costs: dict,
-                physics_us: float | None = None) -> list[tuple[str, float]]:
+                physics_us: float | None = None,
+                physics_in_loop_us: float | None = None) -> list[tuple[str, float]]:
     """One recorded one-process step split into (part, µs): the model (the direct loop), building
     and publishing the per-step messages (encode + publish to no reader, per message), their
     in-process delivery (per reader of the graph's nodes in the process, through the host's
@@ -156,7 +172,12 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
         build += row["encode"] + row["bytes/none"]
         delivery += readers * max(0.0, row["bytes/1 local"] - row["bytes/none"])
     rest = graph_us - direct_us - build - delivery
-    physics = [(SUB_ROW + "the physics engine's calls", physics_us)] if physics_us else []
+    # The engine's calls timed inside the running model, and the same calls in a loop of their
+    # own (hot caches): the first is the model's real floor, the gap is what the rest of the
+    # step costs them in caches.
+    physics = [(SUB_ROW + name, us) for name, us in
+               (("the physics engine's calls, in the loop", physics_in_loop_us),
+                ("the same calls alone (hot caches)", physics_us)) if us]
     return [("model (plant + controllers, the direct loop)", direct_us), *physics,
             ("building and publishing the per-step messages", build),
             ("in-process delivery (per reader)", delivery),
@@ -244,7 +265,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         raise SystemExit(f"bench_graph: unknown mode(s) {bad}; known: {', '.join(MODES)}")
     print(f"bench_graph: Case 1, UPTAC, {args.duration:g} s sim; {load_line()}", flush=True)
     rows: list[dict] = []
-    floor_us = physics_us = None
+    floor_us, physics_us = None, (None, None)
     steps = int(round(args.duration / 0.001))
     if "direct" in modes:
         res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
@@ -256,7 +277,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         d = json.loads(res.stdout.strip().splitlines()[-1])
         steps = d["steps"]
         floor_us = d["wall_s"] / steps * 1e6
-        physics_us = d.get("physics_us")
+        physics_us = d.get("physics_us"), d.get("physics_in_loop_us")
         rows.append(row("direct", False, d["wall_s"], args.duration, steps, floor_us,
                         d["peak_rss_mib"], d["cpu_s"] / steps * 1e6))
         print(format_table(rows).splitlines()[-1], flush=True)
@@ -278,7 +299,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         us = {k: v["wall_s"] / steps * 1e6 for k, v in runs.items()}
         budget = step_budget(floor_us, us[("one-process", False)], us[("one-process", True)],
                              runs[("one-process", True)]["writer_cpu_s"], steps, message_costs(),
-                             physics_us)
+                             *physics_us)
     print()
     print(format_table(rows))
     if budget:

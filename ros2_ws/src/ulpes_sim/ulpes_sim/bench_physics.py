@@ -2,12 +2,14 @@
 of ``scripts/bench_plant.py`` and ``bench_graph.py``'s per-step budget; timings, never a test)."""
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import pybullet as p
 
+from . import plant_model
 from .plant_model import Plant
 
 
@@ -31,3 +33,42 @@ def physics_calls_us(plant_params: Mapping[str, Any] | None = None, steps: int =
         return (time.perf_counter() - t0) / steps * 1e6
     finally:
         plant.close()
+
+
+class TimedPhysics:
+    """pybullet with the three calls of a plant substep timed; every other name passed through.
+    ``ns`` is their summed wall time in ns (the timer's own ~0.1 µs a call inside it)."""
+
+    def __init__(self):
+        self.ns = 0
+        clock = time.perf_counter_ns
+
+        def timed(call):
+            def wrapper(*args, **kwargs):
+                t0 = clock()
+                try:
+                    return call(*args, **kwargs)
+                finally:
+                    self.ns += clock() - t0
+            return wrapper
+
+        self.setJointMotorControlArray = timed(p.setJointMotorControlArray)
+        self.stepSimulation = timed(p.stepSimulation)
+        self.getJointStates = timed(p.getJointStates)
+
+    def __getattr__(self, name: str):
+        return getattr(p, name)
+
+
+@contextlib.contextmanager
+def timed_physics() -> Iterator[TimedPhysics]:
+    """Within the block, ``Plant.apply_and_step`` calls pybullet through a :class:`TimedPhysics`
+    (it looks its three calls up on the module each step), so what they cost *inside* the running
+    model, with the controllers' code between them in the caches, is measured. Benchmarks only:
+    it swaps a module global."""
+    timed = TimedPhysics()
+    plant_model.p = timed
+    try:
+        yield timed
+    finally:
+        plant_model.p = p
