@@ -189,11 +189,13 @@ def step_budget(direct_us: float, graph_us: float, recorded_us: float,
 
 def format_budget(parts: list[tuple[str, float]]) -> str:
     on_thread = sum(v for k, v in parts if not k.startswith(SUB_ROW) and "elsewhere" not in k)
-    lines = [f"{'one recorded one-process step':48s} {'µs':>8s} {'share':>6s}", "-" * 64]
+    width = max(48, *(len(name) for name, _ in parts))
+    lines = [f"{'one recorded one-process step':{width}s} {'µs':>8s} {'share':>6s}",
+             "-" * (width + 16)]
     for name, us in parts:
         share = f"{100 * us / on_thread:5.1f}%" if "elsewhere" not in name else "   -  "
-        lines.append(f"{name:48s} {us:8.1f} {share}")
-    lines.append(f"{'total on the graph thread':48s} {on_thread:8.1f}")
+        lines.append(f"{name:{width}s} {us:8.1f} {share}")
+    lines.append(f"{'total on the graph thread':{width}s} {on_thread:8.1f}")
     return "\n".join(lines)
 
 
