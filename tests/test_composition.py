@@ -11,6 +11,7 @@ import pytest
 
 from conftest import REPO
 from test_run_sim import PER_STEP, _graph_processes, _read_with_rosbags
+from ulpes_bringup import bench
 from ulpes_testing import assert_same_steps
 from ulpes_testing.checks import step_columns
 
@@ -115,6 +116,10 @@ def test_bench_graph_prints_and_writes_the_table(tmp_path, ulpes_domain):
     assert rows[0]["ratio_to_direct"] == 1.0
     for line in ("direct", "one-process", "per-node", "RTF", "µs/step"):
         assert line in res.stdout
+    # the model's physics calls, timed inside the running loop and alone (both measured)
+    budget = json.loads(out.read_text())["budget_us"]
+    physics = [us for name, us in budget.items() if name.startswith(bench.SUB_ROW)]
+    assert len(physics) == 2 and all(us > 0 for us in physics), budget
 
 
 _OUTSIDE = r'''
