@@ -1,24 +1,13 @@
 """bench_compiled (scripts/bench_compiled_model.py): the typed variant's decorators still find
 their functions in today's sources, and the summary pairs each variant with the pure run of the
 same round. Nothing is compiled here (timings and Cython stay in the benchmark)."""
-import importlib
-import shutil
-from pathlib import Path
-
 import pytest
 
 from ulpes_bringup import bench_compiled
 
 
-def _copies(tmp_path: Path) -> Path:
-    for pkg in bench_compiled.PACKAGES:
-        source = Path(importlib.import_module(pkg).__file__).resolve().parent
-        shutil.copytree(source, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    return tmp_path
-
-
 def test_the_typed_locals_go_above_functions_that_exist_once_in_the_sources(tmp_path):
-    root = _copies(tmp_path)
+    root = bench_compiled.copy_packages(tmp_path)
     bench_compiled.add_typed_locals(root)
     for rel, edits in bench_compiled.TYPED_LOCALS.items():
         src = (root / rel).read_text()
@@ -29,7 +18,7 @@ def test_the_typed_locals_go_above_functions_that_exist_once_in_the_sources(tmp_
 
 
 def test_a_function_that_moved_is_named_in_the_error(tmp_path):
-    root = _copies(tmp_path)
+    root = bench_compiled.copy_packages(tmp_path)
     plant = root / "ulpes_sim" / "plant_model.py"
     plant.write_text(plant.read_text().replace("def apply_and_step(", "def step_once("))
     with pytest.raises(bench_compiled.CompileError, match="apply_and_step"):

@@ -75,6 +75,17 @@ def direct_loop(scenario_file: Path, duration: float, law: str = "uptac") -> dic
             "physics_in_loop_us": timed.ns / in_loop_steps / 1e3}
 
 
+def direct_child(duration: float, scenario_file: Path, env: dict | None = None) -> dict:
+    """:func:`direct_loop` in a child process of its own (its memory is the loop's alone), with
+    ``env`` (default: this process's); RuntimeError with the child's stderr if it fails."""
+    res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
+                          "--duration", f"{duration:g}", "--scenario-file", str(scenario_file)],
+                         env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"the direct loop failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
 def _run_model(plant, outer, inner, steps: int) -> None:
     """``steps`` steps of the plant and both controllers, exchanging what the nodes exchange."""
     dt_ns = int(round(plant.dt * 1e9))
@@ -270,13 +281,10 @@ def main(argv=None, repo: Path | None = None) -> int:
     floor_us, physics_us = None, (None, None)
     steps = int(round(args.duration / 0.001))
     if "direct" in modes:
-        res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
-                              "--duration", f"{args.duration:g}",
-                              "--scenario-file", str(scenario_file)],
-                             capture_output=True, text=True)
-        if res.returncode != 0:
-            raise SystemExit(f"bench_graph: the direct loop failed:\n{res.stderr[-3000:]}")
-        d = json.loads(res.stdout.strip().splitlines()[-1])
+        try:
+            d = direct_child(args.duration, scenario_file)
+        except RuntimeError as exc:
+            raise SystemExit(f"bench_graph: {exc}") from None
         steps = d["steps"]
         floor_us = d["wall_s"] / steps * 1e6
         physics_us = d.get("physics_us"), d.get("physics_in_loop_us")

@@ -21,6 +21,7 @@ a benchmark, never a test.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import shutil
@@ -38,7 +39,7 @@ MODULES = ("ulpes_common/kinematics.py", "ulpes_sim/plant_model.py", "ulpes_sim/
            "ulpes_control/tde.py", "ulpes_control/funnels.py", "ulpes_control/admittance.py",
            "ulpes_control/trajectory.py", "ulpes_control/laws/base.py",
            "ulpes_control/laws/uptac.py")
-VARIANTS = ("pure", "compiled", "typed")
+VARIANTS = ("compiled", "typed")  # each timed against "pure", the code as it ships
 
 
 def _doubles(*names: str, **others: str) -> str:
@@ -131,15 +132,19 @@ def ensure_cython(target: Path) -> Path:
     return target
 
 
-def make_variant(variant: str, into: Path, cython_dir: Path) -> Path:
-    """Copies of ``PACKAGES`` in ``into/variant``, their ``MODULES`` compiled in place."""
-    import importlib
-
-    root = into / variant
+def copy_packages(root: Path) -> Path:
+    """Plain copies of the installed ``PACKAGES`` (symlinks of ``--symlink-install`` followed)
+    under ``root``."""
     for pkg in PACKAGES:
         source = Path(importlib.import_module(pkg).__file__).resolve().parent
         shutil.copytree(source, root / pkg, symlinks=False,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    return root
+
+
+def make_variant(variant: str, into: Path, cython_dir: Path) -> Path:
+    """Copies of ``PACKAGES`` in ``into/variant``, their ``MODULES`` compiled in place."""
+    root = copy_packages(into / variant)
     if variant == "typed":
         add_typed_locals(root)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
@@ -159,15 +164,12 @@ def make_variant(variant: str, into: Path, cython_dir: Path) -> Path:
 
 def direct_run(path: Path | None, duration: float, scenario_file: Path) -> dict:
     """bench_graph's direct loop in a child process, ``path`` first on PYTHONPATH."""
+    from ulpes_bringup.bench import direct_child
+
     env = dict(os.environ)
     if path is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(path), env.get("PYTHONPATH", "")])
-    res = subprocess.run([sys.executable, "-m", "ulpes_bringup.bench", "--direct-only",
-                          "--duration", f"{duration:g}", "--scenario-file", str(scenario_file)],
-                         env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"the direct loop failed:\n{res.stderr[-3000:]}")
-    d = json.loads(res.stdout.strip().splitlines()[-1])
+    d = direct_child(duration, scenario_file, env)
     d["us_per_step"] = d["wall_s"] / d["steps"] * 1e6
     return d
 
@@ -198,7 +200,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = ap.parse_args(argv)
     variants = ["pure"] + [v.strip() for v in args.variants.split(",") if v.strip()]
-    bad = [v for v in variants if v not in VARIANTS]
+    bad = [v for v in variants[1:] if v not in VARIANTS]
     if bad:
         raise SystemExit(f"bench_compiled_model: unknown variant(s) {bad}; known: compiled, typed")
     scenario_file = repo / "scenarios" / "case1.yaml"
