@@ -84,3 +84,53 @@ def test_packages_import_only_downwards(package, path):
     ours = {m for m in _imports(path) if m.startswith("ulpes_")} - {package, "ulpes_msgs"}
     assert ours <= ALLOWED[package], (f"{_rel(path)} imports {sorted(ours - ALLOWED[package])}; "
                                       f"{package} may import only {sorted(ALLOWED[package])}")
+
+
+def _module_imports(path: Path, package: str) -> set[str]:
+    """Dotted names of the modules of ``package`` that ``path`` imports (also inside functions):
+    ``from ulpes_x import a`` counts ``ulpes_x.a`` when that is a module, else ``ulpes_x``."""
+    root = SRC / package
+    out = set()
+
+    def add(name: str) -> None:
+        if name.split(".")[0] == package:
+            out.add(name)
+
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                add(a.name)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                is_module = (root / (sub.replace(".", "/") + ".py")).is_file() or \
+                    (root / sub.replace(".", "/") / "__init__.py").is_file()
+                add(sub if is_module else node.module)
+    return out
+
+
+def _module_name(path: Path, package: str) -> str:
+    rel = path.relative_to(SRC / package).with_suffix("")
+    parts = list(rel.parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_no_import_circle_inside_a_package(package):
+    """No module of a package imports, directly or through others, a module that imports it
+    back (a package's ``__init__`` re-exporting its modules is not a circle)."""
+    graph = {_module_name(p, package): _module_imports(p, package) for p in _modules(package)}
+    graph = {m: {d for d in deps if d in graph and d != m and not m.startswith(d + ".")
+                 and d != package} for m, deps in graph.items()}
+    circles = []
+    for start in graph:
+        stack, seen = [(start, [start])], set()
+        while stack:
+            node, path = stack.pop()
+            for dep in graph[node]:
+                if dep == start:
+                    circles.append(" -> ".join(path + [start]))
+                elif dep not in seen:
+                    seen.add(dep)
+                    stack.append((dep, path + [dep]))
+    assert not circles, "import circles: " + "; ".join(sorted(set(circles)))

@@ -53,12 +53,19 @@ from ulpes_experiments import objective as O
 from ulpes_experiments import tables as T
 from ulpes_experiments.montecarlo import seeds_of
 from ulpes_experiments.runner import TAG, RunSpec
+from ulpes_experiments.tune_record import (  # noqa: F401  (re-exported: the tuner's API)
+    HELDOUT_METRICS,
+    VARIANTS,
+    best_trial,
+    finished_trials,
+    overlay,
+    write_overlay,
+)
 from ulpes_experiments.variants import content_hash, load_scenario, plain
 
 DEFAULT_LAWS = "uptac,tde_smc,blf_smc,ipd"
 HOLDOUT_FIRST_SEED = 1000
 RESULTS = "results.json"
-VARIANTS = ("paper", "tuned")
 #: plant parameters (names.py roles) that make the seed draw something when above 0
 RANDOM_AMOUNTS = ("mass_spread", "angle_noise", "velocity_noise")
 
@@ -130,28 +137,6 @@ def space_record(space: Sequence[Dimension]) -> list[dict]:
     return [dataclasses.asdict(d) for d in space]
 
 
-# ----- the overlay file (pure) ----------------------------------------------------------------
-def overlay(law: str, gains: Mapping[str, Any]) -> dict:
-    """A partial ROS 2 parameter file: the inner loop's ``law`` and its gains."""
-    return {"inner_loop": {"ros__parameters": {"law": law, **plain(dict(gains))}}}
-
-
-def write_overlay(path: Path, law: str, gains: Mapping[str, Any],
-                  comment: Sequence[str] = ()) -> Path:
-    import yaml
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    head = "".join(f"# {line}\n" for line in comment)
-    class Dumper(yaml.SafeDumper):  # per-joint values on one line: [10.0, 10.0]
-        pass
-
-    Dumper.add_representer(list, lambda d, v: d.represent_sequence(
-        "tag:yaml.org,2002:seq", v, flow_style=True))
-    path.write_text(head + yaml.dump(overlay(law, gains), Dumper=Dumper, sort_keys=False))
-    return path
-
-
 # ----- the record and resuming (pure) ---------------------------------------------------------
 #: config fields that must be equal for --resume (laws, --trials and the held-out may change)
 RESUME_KEYS = ("scenario", "scenario_sha256", "sets", "duration", "seeds", "objective",
@@ -174,22 +159,10 @@ def resume_problems(old: Mapping, new: Mapping, spaces_old: Mapping,
     return out
 
 
-def finished_trials(record: Mapping, law: str) -> list[dict]:
-    """The recorded trials of ``law`` in trial order."""
-    return sorted((t for t in record.get("trials", []) if t["law"] == law),
-                  key=lambda t: t["number"])
-
-
 def batches(items: Sequence, size: int) -> list[list]:
     """``items`` in consecutive chunks of ``size`` (the last may be shorter)."""
     size = max(1, int(size))
     return [list(items[i:i + size]) for i in range(0, len(items), size)]
-
-
-def best_trial(trials: Sequence[Mapping]) -> dict | None:
-    """The trial with the lowest score among those that finished ok (first on a tie)."""
-    ok = [t for t in trials if t["status"] == "ok"]
-    return dict(min(ok, key=lambda t: (t["score"], t["number"]))) if ok else None
 
 
 def save(record: Mapping, path: Path) -> None:
@@ -427,15 +400,6 @@ def heldout_row(summary: dict, obj: O.Objective, **coords) -> dict:
     row.update(score=r["score"], score_status=r["status"], E=t.get("E"), V=t.get("V"),
                S=t.get("S"), limited_after_Td_total=None if not lim else int(sum(lim)))
     return row
-
-
-#: held-out metrics per (law, variant): key, label
-HELDOUT_METRICS = (
-    ("score", "score"),
-    ("E", "E: mean |e| after T_d / funnel width"),
-    ("violations_total", "funnel violations after T_d (both joints)"),
-    ("limited_after_Td_total", "steps at the torque limit after T_d (both joints)"),
-)
 
 
 def heldout_summary(rows: list[dict], obj: O.Objective, seeds, duration, gains) -> dict:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ulpes_experiments import objective as O
 from ulpes_experiments import tables as T
-from ulpes_experiments.tune import (
+from ulpes_experiments.tune_record import (
     HELDOUT_METRICS,
     VARIANTS,
     best_trial,
