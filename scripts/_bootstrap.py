@@ -10,6 +10,7 @@ Failures print what failed and what to do, and exit with status 2; never a bare 
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -289,6 +290,24 @@ def test_paths() -> list[str]:
     return [str(p.relative_to(REPO)) for p in sorted((WS / "src").glob("*/test"))] + ["tests"]
 
 
+@contextlib.contextmanager
+def _exclusive():
+    """One bootstrap at a time per checkout: two shells (or a test's subprocess and a shell)
+    that both find a changed source must not run colcon in the same build folder at once; the
+    second waits, then finds nothing left to do."""
+    import fcntl
+
+    path = WS / "log" / "bootstrap.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            _say("another bootstrap of this checkout is running; waiting for it ...")
+            fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
 def ensure(reexec: bool = True) -> None:
     """Make the environment ready and re-exec the calling script inside it (unless already in)."""
     if os.environ.get(ENV_MARKER) == "1":
@@ -296,9 +315,10 @@ def ensure(reexec: bool = True) -> None:
     try:
         if sys.platform != "linux":
             raise BootstrapError("ULPES-Sim runs on Linux (the ROS 2 wheels are manylinux x86_64).")
-        _ensure_venv()
-        _ensure_build()
-        delta = ros_environment()
+        with _exclusive():
+            _ensure_venv()
+            _ensure_build()
+            delta = ros_environment()
     except BootstrapError as exc:
         _say(f"ERROR: {exc}")
         sys.exit(2)

@@ -8,7 +8,10 @@ import pytest
 
 from conftest import REPO
 
-pytestmark = pytest.mark.integration  # runs the bootstrap as a subprocess (and rebuilds once)
+# Runs the bootstrap as a subprocess and rebuilds a package of the shared workspace: while its
+# marker file exists every other script's bootstrap would start a build of its own, so these run
+# alone (run_tests.py's last phase), never beside other tests.
+pytestmark = [pytest.mark.integration, pytest.mark.serial]
 
 
 def _run_bootstrap():
@@ -40,12 +43,13 @@ def test_second_run_changes_nothing():
 
 
 def test_changed_package_source_is_rebuilt(tmp_path):
-    marker = REPO / "ros2_ws" / "src" / "ulpes_common" / "resource" / "bootstrap-test-marker"
+    # A package nothing depends on: the rebuild (twice) is one package, not the workspace.
+    marker = REPO / "ros2_ws" / "src" / "ulpes_experiments" / "resource" / "bootstrap-test-marker"
     try:
         marker.write_text(str(time.time()))
         out, _ = _run_bootstrap()
         assert out.returncode == 0, out.stderr
-        assert "building ros2_ws: ulpes_common" in out.stderr, out.stderr
+        assert "building ros2_ws: ulpes_experiments" in out.stderr, out.stderr
     finally:
         marker.unlink(missing_ok=True)
         out, _ = _run_bootstrap()

@@ -47,11 +47,15 @@ def _by_stamp(msgs, field):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    from conftest import TEST_DOMAINS
+    from ulpes_testing.domain import reserve
+
     root = tmp_path_factory.mktemp("delay")
-    env = dict(os.environ, ROS_DOMAIN_ID="46", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    return {"plain": _run(root / "plain", env),
-            "d0": _run(root / "d0", env, "--set", "plant.command.delay_steps=0"),
-            "d2": _run(root / "d2", env, "--set", "plant.command.delay_steps=2")}
+    with reserve(TEST_DOMAINS) as domain:  # host-wide: never a domain another test holds
+        env = domain.env
+        return {"plain": _run(root / "plain", env),
+                "d0": _run(root / "d0", env, "--set", "plant.command.delay_steps=0"),
+                "d2": _run(root / "d2", env, "--set", "plant.command.delay_steps=2")}
 
 
 def test_zero_delay_is_bit_identical_to_no_parameter(runs):

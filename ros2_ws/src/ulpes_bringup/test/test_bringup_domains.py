@@ -10,6 +10,9 @@ import pytest
 
 from ulpes_bringup import domains
 
+# The tests share 10-13: on one worker under pytest -n, so one never holds what another frees.
+pytestmark = pytest.mark.xdist_group("domains-10-13")
+
 
 def test_parse_range():
     assert domains.parse_range("70-101") == range(70, 102)

@@ -1,13 +1,16 @@
 """stress_tests: the test suite (by default its integration tests) run K times with N CPU hogs
 beside it, and per test how often it failed.
 
-    python3 scripts/stress_tests.py [--hogs N] [--repeat K] [pytest args ...]
+    python3 scripts/stress_tests.py [--hogs N] [--repeat K] [--serial] [pytest args ...]
 
 CI and users run on two loaded cores; a test that passes on a quiet machine and fails on a busy
 one is a race (a wait on time instead of on a condition, a gate that misses a topic). The hogs
 are plain busy loops, one process each, at the same priority as the tests, killed at the end
 however the run ends. Each repetition is one pytest process writing JUnit XML; the table counts
 a test as failed in a repetition when it failed or errored there. Exit status 1 if any did.
+Each repetition runs as ``run_tests.py`` runs the integration tests: in parallel
+(:func:`ulpes_bringup.suite.xdist_args`; the tests marked ``serial`` are left out, they never run
+beside others), unless ``--serial`` or the pytest arguments choose otherwise.
 """
 from __future__ import annotations
 
@@ -21,6 +24,8 @@ import time
 import xml.etree.ElementTree as ET
 from collections import Counter
 from pathlib import Path
+
+from ulpes_bringup import suite
 
 _HOG = "while True:\n    pass\n"
 
@@ -83,9 +88,17 @@ def main(argv: list[str] | None = None, default_paths: list[str] = ()) -> int:
     ap.add_argument("--hogs", type=int, default=2, help="CPU-bound processes beside the tests "
                     "(default 2: both cores of this machine busy)")
     ap.add_argument("--repeat", type=int, default=3, help="how many times to run (default 3)")
+    ap.add_argument("--serial", action="store_true",
+                    help="one test at a time (default: the integration workers of run_tests)")
     args, pytest_args = ap.parse_known_args(argv)
+    parallel = not args.serial and not suite.serial_only(pytest_args)
     if not any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in pytest_args):
-        pytest_args = list(default_paths) + ["-m", "integration"] + pytest_args
+        marker = "integration and not serial" if parallel else "integration"
+        pytest_args = list(default_paths) + suite.with_marker(pytest_args, marker)
+    elif parallel:
+        pytest_args = suite.with_marker(pytest_args, "not serial")
+    if parallel:
+        pytest_args += suite.xdist_args(suite.integration_workers())
     runs: list[dict[str, str]] = []
     hogs = start_hogs(args.hogs)
     try:

@@ -39,6 +39,21 @@ def pytest_runtest_setup(item) -> None:
 _CURRENT = {"name": "run"}
 
 
+def pytest_collection_modifyitems(items) -> None:
+    """Under ``pytest -n N --dist loadgroup`` keep the tests that share a module- or
+    class-scoped fixture (a run several tests look at) on one worker, so the fixture runs once,
+    not once per worker; every other test is spread freely. A test that already names an
+    ``xdist_group`` keeps it."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None or item.get_closest_marker("xdist_group"):
+            continue
+        shared = any(defs and defs[-1].scope in ("module", "class", "package")
+                     for defs in info.name2fixturedefs.values())
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
 @pytest.fixture(scope="session")
 def ulpes_run(tmp_path_factory):
     """Run the graph to its end: ``run = ulpes_run(scenario="case1", law="uptac",
