@@ -282,6 +282,9 @@ def apply_environment(delta: dict, env: dict) -> dict:
             env[key] = value
     # The project's Fast DDS profile (env/fastdds.xml: 50 ms heartbeats), unless the user has one.
     env.setdefault(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))
+    # numpy's OpenBLAS on one thread, unless the user chose: its matrices here are 2x2 to 8x8,
+    # and starting a thread per core costs every process that imports numpy ~0.07 s.
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
     return env
 
 
@@ -330,8 +333,23 @@ def ensure(reexec: bool = True) -> None:
     env = apply_environment(delta, os.environ)
     env[ENV_MARKER] = "1"
     env.setdefault("PYTHONUNBUFFERED", "1")
+    if _wheel_libraries_on_path(env):
+        # What the ROS wheels' start-up hook (ros_wheels_bootstrapper.pth) sets once it has
+        # re-executed python with these libraries on LD_LIBRARY_PATH: they are on it already,
+        # so the hook's second start of the interpreter (~0.1 s) is skipped.
+        env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] = "1"
     py = str(_venv_python())
     os.execve(py, [py, *sys.orig_argv[1:]], env)
+
+
+def _wheel_libraries_on_path(env: dict) -> bool:
+    """Whether ``env``'s LD_LIBRARY_PATH holds every folder the ROS wheels' start-up hook would
+    add to it: the venv's ``lib`` and each ``site-packages/ros_*.libs``."""
+    have = {p for p in env.get("LD_LIBRARY_PATH", "").split(os.pathsep) if p}
+    site = VENV / "lib" / "python{}.{}".format(*REQUIRED_PYTHON) / "site-packages"
+    wanted = [str(VENV / "lib")] + [str(d.resolve()) for d in site.glob("ros_*.libs")
+                                    if d.is_dir()]
+    return len(wanted) > 1 and all(w in have for w in wanted)
 
 
 if __name__ == "__main__":

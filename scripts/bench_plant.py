@@ -1,66 +1,7 @@
 #!/usr/bin/env python3
-"""Micro-benchmark of the plant step (ulpes_sim.plant_model.Plant), headless.
-
-    python3 scripts/bench_plant.py [--steps N] [--repeat R]
-
-Prints the median over R runs of µs per ``apply_and_step`` (+ ``measure``) for the Case 1 and
-Case 3 configurations and a few substep counts, the cost without the armature computation
-(J_r = 0), and the floor: the same step's pybullet calls alone (ulpes_sim.bench_physics: set 4
-torques + stepSimulation + read 4 joints, on each of the 4 substeps). The
-plant step runs 1000× per second of sim time, so 50 µs = 5 % of real time.
-"""
-import argparse
-import statistics
+"""The old name of ``python3 scripts/bench.py plant``, with the same options."""
+import os
 import sys
-import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _bootstrap  # noqa: E402
-
-_bootstrap.ensure()
-
-from ulpes_common.paramspec import ParameterError  # noqa: E402
-from ulpes_sim.bench_physics import physics_calls_us  # noqa: E402
-from ulpes_sim.plant_model import CASE3_OVERRIDES, Plant  # noqa: E402
-
-
-def time_plant(params, steps: int) -> float:
-    with Plant(params) as plant:
-        qd, dqd = (-0.5, 1.05), (0.1, 0.0)
-        step, measure = plant.apply_and_step, plant.measure
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            step((3.0, 1.0), qd, dqd)
-            measure()
-        return (time.perf_counter() - t0) / steps * 1e6
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=5000, help="plant steps per run")
-    ap.add_argument("--repeat", type=int, default=3, help="runs; the median is printed")
-    args = ap.parse_args()
-
-    cases = [
-        ("Case 1 defaults (4 substeps, J_r = 1)", {}),
-        ("Case 3 (masses, tremor, noise)", CASE3_OVERRIDES),
-        ("3 substeps", {"physics.substeps": 3}),
-        ("8 substeps", {"physics.substeps": 8}),
-        ("4 substeps, J_r = 0 (no armature calls)", {"exo.armature": (0.0, 0.0)}),
-    ]
-    print(f"µs per plant step (apply_and_step + measure), median of {args.repeat} × "
-          f"{args.steps} steps")
-    for name, params in cases:
-        try:
-            runs = [time_plant(params, args.steps) for _ in range(args.repeat)]
-        except ParameterError as exc:
-            print(f"  {name:45s} rejected: {exc}")
-            continue
-        print(f"  {name:45s} {statistics.median(runs):7.1f}")
-    bare = statistics.median(physics_calls_us(None, args.steps) for _ in range(args.repeat))
-    print(f"  {'its pybullet calls alone (the floor)':45s} {bare:7.1f}")
-
-
-if __name__ == "__main__":
-    main()
+bench = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench.py")
+os.execv(sys.executable, [sys.executable, bench, "plant", *sys.argv[1:]])

@@ -1,72 +1,7 @@
 #!/usr/bin/env python3
-"""Micro-benchmark of the plant's visual topics (ulpes_sim.visualization), one process.
-
-    python3 scripts/bench_visualization.py [--updates N] [--repeat R] [--subscribed]
-
-Prints the median over R runs of µs per visual update (fill and publish /tf and the markers),
-µs per skipped step (the decimation test of the other steps) and the average per plant step at
-the default 50 Hz (= one update every 20 steps at Δ = 1 ms). ``--subscribed`` adds a subscriber
-in the same process, so the middleware really delivers (as with a recorder or the live view).
-"""
-import argparse
-import statistics
+"""The old name of ``python3 scripts/bench.py visualization``, with the same options."""
+import os
 import sys
-import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _bootstrap  # noqa: E402
-
-_bootstrap.ensure()
-
-import rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-
-from ulpes_sim.plant_model import Plant  # noqa: E402
-from ulpes_sim.visualization import VISUALIZATION_PARAMS, PlantVisualization  # noqa: E402
-
-
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--updates", type=int, default=2000)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--subscribed", action="store_true")
-    args = ap.parse_args()
-    rclpy.init()
-    node = Node("bench_visualization")
-    params = {s.name: s.default for s in VISUALIZATION_PARAMS}
-    every = 20
-    with Plant() as plant:
-        vis = PlantVisualization(node, plant, params)
-        if args.subscribed:
-            from tf2_msgs.msg import TFMessage
-            from visualization_msgs.msg import MarkerArray
-
-            from ulpes_common import topics
-            node.create_subscription(TFMessage, topics.TF, lambda m: None, 10, raw=True)
-            node.create_subscription(MarkerArray, topics.VISUALIZATION_MARKERS, lambda m: None,
-                                     10, raw=True)
-        rec = plant.apply_and_step((1.0, 0.5), (-0.5, 1.05), (0.0, 0.0))
-        update, skip = [], []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            for i in range(args.updates):
-                vis.after_step(every * (i + 1), rec, None)
-            update.append((time.perf_counter() - t0) / args.updates * 1e6)
-            t0 = time.perf_counter()
-            for i in range(args.updates * 10):
-                vis.after_step(every * i + 1, rec, None)
-            skip.append((time.perf_counter() - t0) / (args.updates * 10) * 1e6)
-    u, s = statistics.median(update), statistics.median(skip)
-    print(f"visual update (/tf + markers, fill and publish): {u:7.1f} µs  "
-          f"(median of {args.repeat} x {args.updates})")
-    print(f"skipped step (decimation test):                  {s:7.2f} µs")
-    print(f"average per plant step at 50 Hz (1 in {every}):       "
-          f"{(u + (every - 1) * s) / every:7.1f} µs")
-    node.destroy_node()
-    rclpy.shutdown()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+bench = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench.py")
+os.execv(sys.executable, [sys.executable, bench, "visualization", *sys.argv[1:]])

@@ -2,9 +2,11 @@
 """Inspect a ULPES-Sim bag (a recorded run), with no ROS graph running; works on copied bags.
 
     python3 scripts/inspect_bag.py info BAG              topics, types, counts, duration, scenario
+                                                         (and the messages that do not decode)
     python3 scripts/inspect_bag.py metrics BAG [--json]  the run summary (ulpes_record.metrics)
     python3 scripts/inspect_bag.py export BAG --topic T [--out F.csv]
                                                          one topic as CSV, flattened field names
+                                                         (--out F.parquet: Parquet, with pyarrow)
     python3 scripts/inspect_bag.py plot BAG [--out DIR]  the PNG figures (default BAG/../plots)
     python3 scripts/inspect_bag.py repair BAG OUT        rewrite a crash-truncated bag as complete
     python3 scripts/inspect_bag.py animate BAG [--out run.gif|run.mp4] [--speed X] [--from T --to T]
@@ -62,6 +64,10 @@ def cmd_info(args) -> int:
     print(f"\n{'topic':{width}s}  {'type':{type_width}s}  {'count':>8s}")
     for topic, v in sorted(s["topics"].items()):
         print(f"{topic:{width}s}  {v['type']:{type_width}s}  {v['count']:8d}")
+    if s.get("undecodable"):  # stored as they came (an outside publisher's), read as no message
+        print("\nmessages that do not decode (counted above, left out of the columns):")
+        for topic, n in sorted(s["undecodable"].items()):
+            print(f"{topic:{width}s}  {n:8d}")
     return 0
 
 
@@ -78,6 +84,25 @@ def _cell(v) -> str:
     return str(v)
 
 
+def _texts(column) -> list[str]:
+    """A column's CSV cells. A numeric column's values are Python floats, ints and bools, whose
+    str is _cell's; an object column keeps _cell (its values may be of any type)."""
+    values = column.tolist()
+    return list(map(_cell if column.dtype == object else str, values))
+
+
+def _write_parquet(cols: dict, path: str) -> None:
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise SystemExit("inspect_bag: Parquet needs pyarrow, which is not installed here "
+                         "(pip install pyarrow); --out FILE.csv needs nothing") from None
+    table = pyarrow.table({name: pyarrow.array(column.tolist() if column.dtype == object
+                                               else column) for name, column in cols.items()})
+    pyarrow.parquet.write_table(table, path)
+
+
 def cmd_export(args) -> int:
     bag = _open(args.bag)
     if args.topic not in bag.topics:
@@ -85,17 +110,20 @@ def cmd_export(args) -> int:
                          + ", ".join(sorted(bag.topics)) + ")")
     cols = bag.columns([args.topic])[args.topic]
     names = list(cols)
-    out = open(args.out, "w", newline="") if args.out else sys.stdout
-    try:
-        writer = csv.writer(out)
-        writer.writerow(names)
-        rows = len(cols["log_time"]) if cols else 0
-        columns = [cols[n].tolist() for n in names]
-        for i in range(rows):
-            writer.writerow([_cell(c[i]) for c in columns])
-    finally:
-        if args.out:
-            out.close()
+    rows = len(cols["log_time"]) if cols else 0
+    if args.out and args.out.endswith(".parquet"):
+        _write_parquet(cols, args.out)
+    else:
+        out = open(args.out, "w", newline="") if args.out else sys.stdout
+        try:
+            writer = csv.writer(out)
+            writer.writerow(names)
+            # Column by column to text, then every row in one call (the rows are never
+            # Python lists built one by one).
+            writer.writerows(zip(*[_texts(cols[n]) for n in names], strict=True))
+        finally:
+            if args.out:
+                out.close()
     if args.out:
         print(f"wrote {rows} rows x {len(names)} columns to {args.out}", file=sys.stderr)
     return 0
@@ -154,7 +182,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("export", help="one topic as CSV")
     p.add_argument("bag")
     p.add_argument("--topic", required=True)
-    p.add_argument("--out", help="CSV file (default: stdout)")
+    p.add_argument("--out", help="CSV file (default: stdout), or a .parquet file (needs pyarrow)")
     p.set_defaults(func=cmd_export)
     p = sub.add_parser("plot", help="PNG figures")
     p.add_argument("bag")

@@ -41,4 +41,7 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     _bootstrap.ensure()
-    sys.exit(main())
+    status = main()
+    from ulpes_bringup.processes import exit_process
+
+    exit_process(status)  # the run is over: no teardown of the interpreter's modules

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Measure the graph across two hosts on this machine (README, "Across hosts"; needs root).
+"""Measure the graph across two hosts on this machine (docs/performance.md, Across hosts; root).
 
     python3 tests/bench_across_hosts.py [--duration 10] [--repeat 1] [--domain 99]
 

@@ -1,11 +1,12 @@
 """The import rules of docs/architecture.md: math apart from plumbing.
 
-Every module of ulpes_common, ulpes_sim, ulpes_control, ulpes_record and ulpes_experiments is
-pure (no rclpy, no rcl_interfaces, no message package, not even inside a function) unless it is
-one of the ROS adapters listed here and in the package map; a new module is pure until it is
-added to the list. The packages import each other only downwards: common <- sim, control,
-record <- bringup <- experiments, and the test plugin (ulpes_testing) on top of bringup, record
-and common, never the studies.
+Every module of ulpes_common, ulpes_sim, ulpes_control, ulpes_record, ulpes_experiments and
+ulpes_bench is pure (no rclpy, no rcl_interfaces, no message package, not even inside a function)
+unless it is one of the ROS adapters listed here and in the package map; a new module is pure
+until it is added to the list. The packages import each other only downwards: common <- sim,
+control, record <- bringup <- experiments, the test plugin (ulpes_testing) on top of bringup,
+record and common, never the studies, and the benchmarks (ulpes_bench) on the experiments' floor,
+on top of everything but the studies and the test plugin; nothing imports ulpes_bench.
 """
 from __future__ import annotations
 
@@ -21,8 +22,9 @@ ADAPTERS = {
     "ulpes_common/ros_params.py", "ulpes_common/node_runtime.py", "ulpes_common/topics.py",
     "ulpes_sim/plant_node.py", "ulpes_sim/visualization.py",
     "ulpes_control/outer_loop_node.py", "ulpes_control/inner_loop_node.py",
-    "ulpes_record/recorder_node.py", "ulpes_record/bench_recorder.py", "ulpes_record/live_node.py",
+    "ulpes_record/recorder_node.py", "ulpes_record/live_node.py",
     "ulpes_testing/graph.py",
+    "ulpes_bench/cdr.py", "ulpes_bench/recorder.py", "ulpes_bench/visualization.py",
 }
 #: package -> the packages of ours it may import (ulpes_msgs only from its adapters).
 ALLOWED = {
@@ -34,6 +36,9 @@ ALLOWED = {
     # studies never talk ROS (each run is a run_sim process): pure, above bringup
     "ulpes_experiments": {"ulpes_common", "ulpes_sim", "ulpes_control", "ulpes_record",
                           "ulpes_bringup"},
+    # the benchmarks, beside the studies: a study they time is a process, never an import
+    "ulpes_bench": {"ulpes_common", "ulpes_sim", "ulpes_control", "ulpes_record",
+                    "ulpes_bringup"},
 }
 ROS = ("rclpy", "rcl_interfaces", "ulpes_msgs")
 

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import REPO
 from test_run_sim import PER_STEP, _graph_processes, _read_with_rosbags
-from ulpes_bringup import bench
+from ulpes_bench import graph as bench
 from ulpes_testing import assert_same_steps
 from ulpes_testing.checks import step_columns
 

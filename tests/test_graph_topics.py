@@ -51,7 +51,9 @@ def test_the_table_is_what_the_nodes_publish(processes, ros_env, tmp_path):
     node = rclpy.create_node("table_probe", context=ctx)
     nodes = ("plant", "outer_loop", "inner_loop", "recorder")
     try:
-        expected = {n: {t.name: t for t in topics.published_topics([n])} for n in nodes}
+        # run_sim's default graph: every node in one process, the recorder with the plant
+        expected = {n: {t.name: t for t in topics.published_topics([n], with_plant=True)}
+                    for n in nodes}
 
         def published(n):
             try:
@@ -156,6 +158,9 @@ def test_a_recorder_started_last_and_slowed_records_every_topic_from_step_0(
         elif name in (topics.ROBOT_DESCRIPTION, topics.TF_STATIC):
             assert len(got) == 1, name
         elif name == topics.DIAGNOSTICS:
-            assert got[0] == 1000, got
+            # the controllers' status from step 0 on, every node's once a simulated second: no
+            # second is missing, and the first full second has all three (plant, outer, inner)
+            assert sorted(set(got)) == list(range(0, steps + 1, 1000)), got
+            assert list(got).count(0) == 2 and list(got).count(1000) == 3, got
         elif name == topics.PATH_MARKERS:
             assert got[0] == 0, got

@@ -25,6 +25,7 @@ MODULE_KEYS = {
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
     "pytest": "python3-pytest",
+    "hypothesis": "python3-hypothesis",  # property-based tests (ulpes_common's wire readers)
     "pybullet": "python3-pybullet-pip",
     "rosbags": "python3-rosbags-pip",
     "mcap": "mcap-ros2-support",
@@ -34,6 +35,16 @@ MODULE_KEYS = {
     "ray": "python3-ray-pip",  # Ray core, the studies' engine (ulpes_experiments)
     "optuna": "python3-optuna-pip",  # the tuner's sampler (ulpes_experiments.tune)
     "foxglove": "python3-foxglove-sdk-pip",
+    "websockets": "python3-websockets",  # bench.py live's headless Foxglove client (ulpes_bench)
+}
+
+#: Modules imported only where their absence is handled (an ImportError with a message saying what
+#: to install): not dependencies of the packages, so no rosdep key is declared for them.
+OPTIONAL_MODULES = {
+    "pandas": "Bag.to_pandas, for a user who has pandas",
+    "pyarrow": "Parquet export, for a user who has pyarrow",
+    "small_mcap": "bench_bag's anchor, installed by the bench into a side folder",
+    "mcap_ros2_support_fast": "bench_bag's anchor, installed by the bench into a side folder",
 }
 
 
@@ -71,7 +82,8 @@ def _required_keys(package_dir: Path, files: list[Path], local: set[str]) -> dic
     """rosdep key -> the module that needs it."""
     keys = {}
     for module in sorted(_imported_modules(files)):
-        if module in sys.stdlib_module_names or module in local or module == package_dir.name:
+        if (module in sys.stdlib_module_names or module in local or module == package_dir.name
+                or module in OPTIONAL_MODULES):
             continue
         if module in MODULE_KEYS:
             keys[MODULE_KEYS[module]] = module

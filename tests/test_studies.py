@@ -114,8 +114,10 @@ def test_ctrl_c_cancels_the_runs_and_leaves_no_process(tmp_path, processes):
     out = tmp_path / "mc"
     env = dict(os.environ)
     env.pop("RAY_ADDRESS", None)
+    # graphs: what a Ctrl-C must stop in order (the Monte-Carlo's default is the direct engine)
     study = processes.start([sys.executable, str(SCRIPTS / "montecarlo.py"), "--laws",
-                             "uptac", "--seeds", "3", "--duration", "30", "--out", str(out)], env)
+                             "uptac", "--seeds", "3", "--duration", "30", "--engine", "graph",
+                             "--out", str(out)], env)
     deadline = time.monotonic() + 120
     plant_logs = []
     while time.monotonic() < deadline and len(plant_logs) < 2:  # two graphs are running

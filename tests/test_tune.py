@@ -15,8 +15,9 @@ from test_studies import _study, ctrl_c
 
 pytestmark = pytest.mark.integration
 TUNE = [sys.executable, str(REPO / "scripts" / "tune.py")]
+# On the graph (the trials' default is the direct engine): an interrupted batch of graphs
 SMALL = ["--scenario", "case1", "--laws", "ipd,uptac", "--trials", "3", "--duration", "1",
-         "--holdout-seeds", "1", "--holdout-duration", "1"]
+         "--holdout-seeds", "1", "--holdout-duration", "1", "--engine", "graph"]
 
 
 def _trials(out):

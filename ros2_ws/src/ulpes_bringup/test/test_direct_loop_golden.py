@@ -1,5 +1,5 @@
 """The model's outputs, step by step, pinned: the plant, the outer loop and the inner loop run in
-the direct loop of ``ulpes_bringup.bench`` (no middleware) and every value they return at every
+the direct loop of ``ulpes_bench.graph`` (no middleware) and every value they return at every
 step is compared, bit for bit, with ``direct_loop_golden.json`` (made from the code before the
 model was optimised).
 
@@ -62,14 +62,14 @@ def _flatten(obj, fields, into: list) -> None:
 
 
 def run_direct(scenario: str, law: str, duration: float, inner_overrides=None) -> dict:
-    """The direct loop of ulpes_bringup.bench (same order of calls and values) for ``duration``
+    """The direct loop of ulpes_bench.graph (same order of calls and values) for ``duration``
     simulated seconds; {'digest', 'steps', 'checkpoints', 'cycles', 'final'}."""
-    from ulpes_bringup.bench import scenario_parameters
+    from ulpes_bringup.scenario import effective_scenario
     from ulpes_control.inner_loop import InnerLoopController, inner_loop_params
     from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, OuterLoopController
     from ulpes_sim.plant_model import PLANT_PARAMS, Plant
 
-    p = scenario_parameters(SCENARIOS / f"{scenario}.yaml", law)
+    p = effective_scenario(SCENARIOS / f"{scenario}.yaml", sets=[("inner_loop", "law", law)]).values
     inner_values = dict(p["inner_loop"], **(inner_overrides or {}))
 
     def pick(values, specs):

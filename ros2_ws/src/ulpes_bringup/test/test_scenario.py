@@ -89,7 +89,11 @@ def test_run_status_and_exit_codes():
     assert run.run_status(("inner_loop", "exited: killed"), None, False) == \
         "failed: inner_loop: exited: killed"
     assert run.run_status(("inner_loop", "x"), "d", True) == "interrupted"
-    assert run.EXIT_STATUS == {"ok": 0, "failed": 1, "diverged": 3, "interrupted": 130}
+    assert run.run_status(None, None, False, gaps=["/clock: 10 of 20 steps"]) == \
+        "incomplete: /clock: 10 of 20 steps"
+    assert run.run_status(None, "d", False, gaps=["/clock: 1 of 20 steps"]) == "diverged"
+    assert run.EXIT_STATUS == {"ok": 0, "failed": 1, "diverged": 3, "incomplete": 5,
+                               "interrupted": 130}
 
 
 def test_a_partial_file_with_a_bad_value_is_refused_naming_it(tmp_path):

@@ -21,6 +21,8 @@ run_sim starts it for ``--composition one-process``. Guarantees, as in the per-n
   window to answer the plant's final state (the per-node graph's stop order does the same);
 * SIGINT/SIGTERM stop the plant's stepping, let the others answer what is in flight, close a
   hosted recorder's bag and exit 0;
+* a hosted recorder that cannot write (a full disk) ends the run at once: the plant stops
+  stepping, the host exits 1 and the recorder's outcome names the cause;
 * a callback that raises ends the run: the host logs ``node '<name>' failed: <error>`` (the
   node found from the traceback), stops the other nodes cleanly and exits with status 1;
 * a bad parameter stops the host at start with the node's own message, exit status 2.
@@ -215,9 +217,10 @@ class Host:
     def _stop(self, executor) -> None:
         """End of the run: no new steps, the others answer what is in flight, bag closed."""
         plant = self.nodes.get("plant")
-        if plant is not None and self._stop_signal is not None:
+        if plant is not None:  # also when another node ended the run (a recorder that failed)
             plant.halt()
-            self.logger.info("stop requested: plant halted")
+            if self._stop_signal is not None:
+                self.logger.info("stop requested: plant halted")
         deadline = time.monotonic() + FINAL_ANSWER_WINDOW
         while time.monotonic() < deadline:
             try:
@@ -278,7 +281,10 @@ def main(argv=None) -> None:
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown or not names:
         ap.error(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
-    sys.exit(Host(names, [sys.argv[0]] + ros_args, unrecorded=args.unrecorded).run())
+    code = Host(names, [sys.argv[0]] + ros_args, unrecorded=args.unrecorded).run()
+    from ulpes_bringup.processes import exit_process
+
+    exit_process(code)  # the bag is closed, rclpy shut down: no teardown of the modules
 
 
 if __name__ == "__main__":

@@ -176,12 +176,15 @@ def graph_table() -> str:
             durability = ("transient-local" if t.name in topics.PLANT_STATE_TOPICS
                           else "volatile")
             sub = f"reliable, {durability}, {topics.GRAPH_HISTORY_DEPTH}"
+        elif t.name == topics.RECORDER_PROGRESS:
+            sub = "plant: reliable, volatile, 10"
         elif t.publisher == "recorder":
             sub = "— (the plant counts its publishers)"
         else:
             sub = "recorder: reliable, transient-local, 10 000"
         pkg, _, name = t.type.split("/")
-        lines.append(f"| `{t.name}` | {pkg}/{name} | {_NODE_WORDS[t.publisher]} → {t.readers} "
+        publishers = ", ".join(_NODE_WORDS[n] for n in (t.publisher, *t.also_published_by))
+        lines.append(f"| `{t.name}` | {pkg}/{name} | {publishers} → {t.readers} "
                      f"| {t.rate_text or _RATES[t.rate]}"
                      f"{' (display)' if t.visual else ''} | {qos_text(t.depth)} / {sub} |")
     return "\n".join(lines)

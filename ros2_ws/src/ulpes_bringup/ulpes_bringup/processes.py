@@ -123,7 +123,8 @@ def stop_all(nodes: dict) -> None:
         p = nodes["graph"]
         p.signal(signal.SIGINT)
         p.wait(20.0)
-    time.sleep(0.3)  # the controllers answer the plant's final state
+    if any(nodes[name].poll() is None for name in ("inner_loop", "outer_loop") if name in nodes):
+        time.sleep(0.3)  # the controllers' processes answer the plant's final state
     for name in ("inner_loop", "outer_loop"):
         if name in nodes:
             nodes[name].signal(signal.SIGINT)
@@ -142,3 +143,23 @@ def stop_all(nodes: dict) -> None:
             node.signal(signal.SIGKILL)
             node.wait(2.0)
         node.finish_reading()
+
+
+def exit_process(code: int | None):
+    """End this process with ``code`` as a normal exit would (other threads joined, the atexit
+    handlers run, the standard streams flushed) but without the interpreter's finalisation:
+    tearing down numpy's, rclpy's, pybullet's and matplotlib's modules takes 0.1-0.3 s that a
+    finished run_sim or graph waits for and does not need."""
+    import atexit
+    import sys
+
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(0 if code is None else int(code))

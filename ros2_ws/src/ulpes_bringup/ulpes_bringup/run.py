@@ -73,6 +73,48 @@ class Progress:
             sys.stderr.write("\n")
 
 
+class Timings:
+    """Wall-clock marks of one run_sim (``--timings``), in seconds since the command started.
+
+    The command's start is this process's start (``/proc/self/stat``, 10 ms ticks): the
+    bootstrap re-executes ``python3 scripts/run_sim.py`` in the same process, so its set-up
+    counts too. Disabled, ``mark`` does nothing."""
+
+    #: (mark, what it says) in the order of a run
+    MARKS = (("checked", "parameters checked"), ("graph_started", "graph started"),
+             ("step0", "step 0"), ("last_step", "last step"),
+             ("graph_stopped", "graph stopped"), ("metrics", "metrics"),
+             ("plots", "figures"), ("done", "done"))
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.marks: dict[str, float] = {}
+        self._t0 = time.monotonic() - process_age_s()
+
+    def mark(self, name: str) -> None:
+        if self.enabled and name not in self.marks:
+            self.marks[name] = round(time.monotonic() - self._t0, 3)
+
+    def line(self, graph_wall: float | None) -> str:
+        parts = [f"{label} {self.marks[name]:.2f}" for name, label in self.MARKS
+                 if name in self.marks]
+        text = "run_sim: timings [s since the command started]: " + ", ".join(parts)
+        if graph_wall is not None and "done" in self.marks:
+            text += f"; whole minus the graph's wall time {self.marks['done'] - graph_wall:.2f}"
+        return text
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (0.0 where /proc cannot say)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        return max(0.0, time.clock_gettime(time.CLOCK_BOOTTIME)
+                   - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def registered_laws() -> tuple[str, ...]:
     """Every law --law accepts: the built-in ones and those of installed plug-ins (entry-point
     group ``ulpes_control.laws``); a scenario's ``inner_loop.laws.modules`` adds its own."""
@@ -118,6 +160,10 @@ def parse_args(argv=None):
     ap.add_argument("--domain-wait", type=float, default=300.0, metavar="S",
                     help="wall seconds to wait for a free ID when all are in use (default 300)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--timings", action="store_true",
+                    help="print when each part of the command ended (start-up, step 0, the "
+                         "last step, metrics, figures; s since the command started) and store "
+                         "them in summary.json (timings_s)")
     ap.add_argument("--composition", choices=COMPOSITIONS, default=DEFAULT_COMPOSITION,
                     help="one-process: plant, outer and inner loop as nodes of one process on "
                          "one executor (the recorder too), several times faster; per-node: "
@@ -238,6 +284,9 @@ def apply_run_settings(values: dict, args, out: Path, scenario_name: str,
     inner = values.setdefault("inner_loop", {})
     inner["startup.wait_for_publishers"] = topics.startup_topics("inner_loop", running, record,
                                                                  others)
+    # The controllers follow the plant's mode (real-time: each answers only its newest state).
+    for node in ("outer_loop", "inner_loop"):
+        values.setdefault(node, {})["mode"] = plant.get("mode", "lockstep")
     rec = values.setdefault("recorder", {})
     rec["ready.wait_for_topics"] = topics.recorder_ready_topics(
         running, visualization=float(plant.get("visualization.rate", 50.0)) > 0) + [
@@ -269,19 +318,58 @@ def graph_environment(base: dict, domain: int, out: Path,
     return env
 
 
-#: summary.json's ``status`` (its first word) -> run_sim's exit status
-EXIT_STATUS = {"ok": 0, "failed": 1, "diverged": 3, "interrupted": 130}
+#: summary.json's ``status`` (its first word) -> run_sim's exit status (ulpes_common.outcome:
+#: 5 is run_sim's own, for a bag that lacks steps)
+EXIT_STATUS = {"ok": 0, "failed": 1, "diverged": 3, "incomplete": 5, "interrupted": 130}
 
 
 def run_status(failure: tuple[str, str] | None, diverged: str | None,
-               interrupted: bool) -> str:
-    """summary.json's ``status``: ``interrupted``, ``failed: <node>: <reason>``, ``diverged``
-    or ``ok`` (the first that applies)."""
+               interrupted: bool, gaps=()) -> str:
+    """summary.json's ``status``: ``interrupted``, ``failed: <node>: <reason>``, ``diverged``,
+    ``incomplete: <topic>: <what is missing>[; ...]`` (``gaps``: ``recording_gaps``) or ``ok``
+    (the first that applies)."""
     if interrupted:
         return "interrupted"
     if failure:
         return f"failed: {failure[0]}: {failure[1]}"
-    return "diverged" if diverged else "ok"
+    if diverged:
+        return "diverged"
+    return "incomplete: " + "; ".join(gaps) if gaps else "ok"
+
+
+def judge_recording(summary: dict, out: Path, status: int, recorder_lost: str | None) -> int:
+    """The run's status once the bag is read: a run that would be ``ok`` but whose bag lacks
+    steps (``recording_gaps``; a recorder killed, ``recorder_lost``, gives the gaps against the
+    run's planned steps) is ``incomplete: ...``, exit status 5; summary.json rewritten. A lost
+    recorder whose bag cannot be read at all stays a failure, as it was."""
+    gaps = summary.get("recording_gaps") or []
+    if status != 0 or summary["status"] != "ok":
+        return status
+    if recorder_lost:
+        summary["recorder_lost"] = recorder_lost
+    if gaps:
+        summary["status"] = run_status(None, None, False, gaps)
+        status = EXIT_STATUS["incomplete"]
+    elif recorder_lost:
+        summary["status"] = run_status(("recorder", recorder_lost), None, False)
+        status = EXIT_STATUS["failed"]
+    else:
+        return status
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    return status
+
+
+def writable_folder(out: Path) -> str | None:
+    """Why the run folder cannot be written (None: it can): checked before anything starts, so
+    that a read-only or missing place fails at once, not as a recorder that cannot open its bag."""
+    probe = out / "logs" / ".write-test"
+    try:
+        probe.parent.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"ulpes")
+        probe.unlink()
+    except OSError as exc:
+        return f"{exc.strerror or exc} ({exc.filename or out})"
+    return None
 
 
 def cpu_per_step_us(start: dict[str, float], end: dict[str, float], steps: int) -> dict:
@@ -296,37 +384,91 @@ def cpu_per_step_us(start: dict[str, float], end: dict[str, float], steps: int) 
     return per_node
 
 
-def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None) -> dict:
+def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None,
+                   timings: Timings | None = None) -> dict:
     """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
     write it to ``out/summary.json``. ``steps``: the plant's own count of the steps it took;
     ``recording_gaps`` lists what the bag lacks of the plant's per-step topics (fewer messages
     than steps, a gap; empty: every step is in it). The run's status is the graph's, not the
-    bag's. (``metrics.complete_recording`` says something else: the file is not truncated.)"""
-    bag = out / "bag"
-    if bag.exists():
+    bag's. (``metrics.complete_recording`` says something else: the file is not truncated.)
+
+    The bag is opened once and read in one pass: every topic of the metrics and, with
+    ``plots``, of the figures (``Bag`` keeps the columns it has read, so the metrics, the stall
+    counts and the figures take theirs from that pass)."""
+    timings = timings or Timings(False)
+    folder = out / "bag"
+    if folder.exists():
+        bag = folder
         try:
-            from ulpes_record.metrics import compute_metrics, recording_gaps
+            from ulpes_record.bag_reader import Bag
+            from ulpes_record.metrics import SUMMARY_TOPICS, compute_metrics, recording_gaps
+
+            bag = Bag(folder)
+            wanted = list(SUMMARY_TOPICS)
+            if plots:
+                from ulpes_record.plots import PLOT_TOPICS  # no matplotlib until drawing
+                wanted += [t for t in PLOT_TOPICS if t not in wanted]
+            bag.columns(wanted)
             summary["metrics"] = compute_metrics(bag)
             summary["recording_gaps"] = recording_gaps(summary["metrics"], steps)
             summary.update(stall_counts(bag))
         except Exception as exc:  # a broken bag must not hide the run's own status
             summary["metrics_error"] = f"{type(exc).__name__}: {exc}"
+        try:  # what the nodes' raw readers dropped, per node and reason (/diagnostics)
+            from ulpes_record.bag_reader import open_bag
+            from ulpes_record.metrics import undecodable_payloads
+            summary["undecodable_payloads"] = undecodable_payloads(open_bag(bag))
+        except Exception as exc:
+            summary["undecodable_payloads_error"] = f"{type(exc).__name__}: {exc}"
+        timings.mark("metrics")
         if plots:
+            for thread in _PREFETCHING:
+                thread.join()
             try:
                 from ulpes_record.plots import write_plots
                 summary["plots"] = [str(p) for p in write_plots(bag, out / "plots")]
             except Exception as exc:
                 summary["plots_error"] = f"{type(exc).__name__}: {exc}"
-        summary["bag"] = str(bag)
+            timings.mark("plots")
+        summary["bag"] = str(folder)
+    if timings.enabled:
+        summary["timings_s"] = dict(timings.marks)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
     return summary
 
 
-def stall_counts(bag: Path) -> dict:
+def prefetch_summary_modules(plots: bool) -> None:
+    """Import what reads the bag (and, with ``plots``, draws the figures: matplotlib) in a
+    thread, while the graph shuts down after its last step (~1 s in which this process only
+    waits), not after it. Only imports: the import lock makes the summary wait for a module
+    still loading, and an import that fails fails again, reported, where it is used."""
+    def load() -> None:
+        try:
+            import ulpes_record.metrics  # noqa: F401
+            if plots:
+                from ulpes_record.plots import load_matplotlib
+                load_matplotlib()
+        except Exception:
+            pass
+
+    import threading
+
+    thread = threading.Thread(target=load, name="prefetch", daemon=True)
+    _PREFETCHING.append(thread)
+    thread.start()
+
+
+#: The threads of :func:`prefetch_summary_modules`, joined before the figures are drawn
+#: (``write_plots`` forks its drawing processes only when no other thread runs).
+_PREFETCHING: list = []
+
+
+def stall_counts(bag) -> dict:
     """Lock-step waits for a command longer than the plant's ``command.stall_after`` (a link
     or node that stalled but came back before ``command.timeout``): ``stalls`` and
-    ``longest_command_wait_s`` from the plant's last /diagnostics. Wall-clock facts, so they are
-    the summary's, not ``metrics`` (a function of the messages only)."""
+    ``longest_command_wait_s`` from the plant's last /diagnostics (``bag``: a ``Bag`` or its
+    path). Wall-clock facts, so they are the summary's, not ``metrics`` (a function of the
+    messages only)."""
     from ulpes_record.bag_reader import open_bag
     from ulpes_record.metrics import plant_diagnostics
 
@@ -359,10 +501,11 @@ def main(argv=None, repo: Path | None = None) -> int:
     """run_sim's command line; ``repo`` holds ``scenarios/`` and the default ``runs/``."""
     from ulpes_bringup.scenario import ScenarioError
     from ulpes_bringup.validate import model_differences
-    from ulpes_common.outcome import EXIT_DEADLINE
+    from ulpes_common.outcome import EXIT_DEADLINE, read_outcome
 
     repo = Path(repo or Path.cwd())
     args = parse_args(argv)
+    timings = Timings(args.timings)
     here, refusal = local_nodes(args)
     try:
         discovery = hosts.parse_discovery(args.discovery)
@@ -383,6 +526,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         for line in exc.errors:
             print(f"  {line}", file=sys.stderr)
         return exc.exit_code
+    timings.mark("checked")
     args.scenario_name = scenario.name
     scen_file = scenario.source or args.scenario
     law = scenario.get("inner_loop", "law", "uptac")
@@ -393,7 +537,11 @@ def main(argv=None, repo: Path | None = None) -> int:
     if (out / "bag").exists():
         print(f"run_sim: {out / 'bag'} already exists; choose another --out", file=sys.stderr)
         return 2
-    (out / "logs").mkdir(parents=True, exist_ok=True)
+    unwritable = writable_folder(out)
+    if unwritable:
+        print(f"run_sim: the run folder {out} cannot be written: {unwritable}; nothing was "
+              "started", file=sys.stderr)
+        return 2
     before = {node: dict(params) for node, params in scenario.values.items()}
     # Split or not, every host computes the gates for the whole graph: the same params.yaml.
     apply_run_settings(scenario.values, args, out, args.scenario_name)
@@ -448,6 +596,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     old_term = signal.signal(signal.SIGTERM, on_signal)
     status, failure = 0, None
     diverged = None
+    recorder_lost = None  # how the recorder ended, when it stopped without a reason of its own
     t_wall0 = time.monotonic()
     plant_summary = {}
     memory = {"peak_graph_kib": 0, "peak_node_kib": {}}
@@ -484,6 +633,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         for name, argv_ in process_plan(args.composition, params_file, not args.no_record,
                                         RECORDER_IN_GRAPH, nodes=here):
             nodes[name] = NodeProcess(name, argv_, env, out / "logs")
+            timings.mark("graph_started")
             if name == "recorder":
                 if not _wait_for(lambda: (out / "bag" / "metadata.yaml").exists()
                                  or first_dead() is not None,
@@ -502,6 +652,7 @@ def main(argv=None, repo: Path | None = None) -> int:
             # Display only (progress bar, real-time factor, CPU time of the stepping): outcomes
             # come from exit codes.
             if "start-up condition met" in line:
+                timings.mark("step0")
                 cpu["start"] = cpu_now()
                 progress.start()
             if "sim_time=" in line:
@@ -510,8 +661,11 @@ def main(argv=None, repo: Path | None = None) -> int:
                 except ValueError:
                     pass
             if "run finished" in line:
+                timings.mark("last_step")
                 cpu["end"] = cpu_now()
                 plant_summary["line"] = line.strip()
+                if not args.no_record and not args.join:
+                    prefetch_summary_modules(plots=not args.no_plots)
         main_process = GRAPH_PROCESS if GRAPH_PROCESS in nodes else "plant"
         if main_process in nodes and not args.join:
             nodes[main_process].watchers.append(watch_plant)
@@ -532,6 +686,8 @@ def main(argv=None, repo: Path | None = None) -> int:
                 name, kind, reason = process_outcome(name, nodes[name], out / "logs")
                 if kind == "diverged":
                     diverged = reason
+                elif name == "recorder" and read_outcome(out / "logs", name) is None:
+                    recorder_lost = reason  # killed: the bag says what the run lacks
                 else:
                     if link is not None and code == EXIT_DEADLINE:
                         name, reason = hosts.missing_node(reason, here, link.hosts())
@@ -568,6 +724,9 @@ def main(argv=None, repo: Path | None = None) -> int:
             _wait_for(lambda: all(h.get("state") == "stopped" or h["silent_s"] > 1.0
                                   for h in link.hosts()), JOIN_STOP_WAIT, {"value": False})
         stop_all(nodes)
+        if recorder_lost:  # its bag writer process closes the bag of what it was sent: let it
+            _wait_for(lambda: not group_cpu_s([nodes["recorder"].proc.pid]), 10.0,
+                      {"value": False})
         if link is not None:
             everyone = [dict(this_host, state="this host")] + link.hosts()
             if args.join:
@@ -578,6 +737,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - t_wall0
+    timings.mark("graph_stopped")
     placement = hosts.write_hosts_record(out / "hosts.json", everyone, discovery, domain)
 
     if failure:
@@ -618,12 +778,19 @@ def main(argv=None, repo: Path | None = None) -> int:
     steps = _parse_steps(plant_summary.get("line", ""))
     if steps and "start" in cpu and "end" in cpu:
         summary["cpu_per_step_us"] = cpu_per_step_us(cpu["start"], cpu["end"], steps)
-    finish_summary(summary, out, plots=not args.no_plots and status == 0, steps=steps)
+    planned = round(duration / float(scenario.get("plant", "physics.dt", 0.001)))
+    finish_summary(summary, out, plots=not args.no_plots and status == 0,
+                   steps=planned if recorder_lost else steps, timings=timings)
+    status = judge_recording(summary, out, status, recorder_lost)
     _print_summary(summary)
     if summary.get("recording_gaps"):
+        cause = (f"the recorder {recorder_lost}" if recorder_lost
+                 else "a recorder that fell behind the graph or lost messages")
         print("run_sim: the recording is incomplete: " + "; ".join(summary["recording_gaps"])
-              + " (a recorder that fell behind the graph; the run itself is "
-              f"{summary['status']})", file=sys.stderr)
+              + f" ({cause}; status {summary['status']})", file=sys.stderr)
+    timings.mark("done")
+    if timings.enabled:
+        print(timings.line(summary["wall_time"]), flush=True)
     return status
 
 

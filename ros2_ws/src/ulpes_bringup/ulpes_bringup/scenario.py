@@ -25,6 +25,7 @@ is ``exo.length``).
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,14 +62,18 @@ class Layer:
         return f"{self.label}:{line}" if line else self.label
 
 
-def _loader():
+@functools.cache
+def _loader(fast: bool = True):
     """PyYAML's safe loader reading numbers as rcl does: ``1e-3`` is a float (YAML 1.2), not
-    the string PyYAML's YAML 1.1 rules make of it."""
+    the string PyYAML's YAML 1.1 rules make of it. ``fast``: on libyaml's parser where PyYAML
+    has it (~10x faster: a scenario is read at every run's start), else the pure-Python one."""
     import re
 
     import yaml
 
-    class Loader(yaml.SafeLoader):
+    base = getattr(yaml, "CSafeLoader", None) if fast else None
+
+    class Loader(base or yaml.SafeLoader):
         pass
 
     Loader.add_implicit_resolver(
@@ -79,8 +84,12 @@ def _loader():
 
 
 def load_yaml(text: str):
+    """The YAML document ``text``; a YAMLError is the pure-Python parser's (its messages)."""
     import yaml
-    return yaml.load(text, Loader=_loader())  # noqa: S506  (a SafeLoader subclass)
+    try:
+        return yaml.load(text, Loader=_loader())  # noqa: S506  (a SafeLoader subclass)
+    except yaml.YAMLError:
+        return yaml.load(text, Loader=_loader(fast=False))  # noqa: S506
 
 
 def _normal_node(name: str) -> str:

@@ -10,6 +10,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from ulpes_common.paramspec import ParamSpec
+
+#: The controllers' ``mode`` (run_sim gives them the plant's).
+CONTROLLER_MODE_PARAM = ParamSpec(
+    "mode", "lockstep", "lockstep: answer every state in order (the plant waits for each "
+    "answer); realtime: answer only the newest state held, dropping older unanswered ones "
+    "(counted: skipped_states), so a controller that fell behind catches up at once; run_sim "
+    "sets it to plant.mode", choices=("lockstep", "realtime"))
+
+#: Sim time between the controllers' /diagnostics statuses (on the steps they answer).
+STATUS_PERIOD_NS = 1_000_000_000
+
 
 class StampInbox:
     """Latest messages per input, keyed by integer stamp; old stamps are discarded."""
@@ -29,6 +41,17 @@ class StampInbox:
 
     def pending(self, name: str) -> list[int]:
         return sorted(self._slots[name])
+
+    def answer_newest(self, name: str, answer: Callable[[int], bool],
+                      after: int | None = None) -> tuple[int | None, int]:
+        """Real-time mode: ``answer(stamp)`` for the pending stamps of ``name`` later than
+        ``after``, newest first, until one answers. Returns (the stamp answered or None, how many
+        older ones it left unanswered: the caller drops them)."""
+        pending = [s for s in self.pending(name) if after is None or s > after]
+        for i in range(len(pending) - 1, -1, -1):
+            if answer(pending[i]):
+                return pending[i], i
+        return None, 0
 
     def discard_through(self, stamp_ns: int) -> None:
         """Forget every input stamped at or before ``stamp_ns`` (that step is answered)."""

@@ -25,7 +25,9 @@ EXECUTOR_PARAM = ParamSpec(
 
 #: Wall seconds a node's process waits, at its end, for its readers to acknowledge everything it
 #: published (with env/fastdds.xml's 50 ms heartbeats this takes ~0.1 s; a reader that hangs
-#: cannot hold the end up longer).
+#: cannot hold the end up longer). The run's recorders are not left to this bound: the
+#: lock-step plant ends only once they have written its last step (``recorder_gate``), so what
+#: is left to acknowledge here is the final state and what outside readers (a viewer) lag.
 ACK_TIMEOUT = 5.0
 
 _exit_code = {"value": 0}
@@ -125,7 +127,9 @@ def detach_time_sources(nodes) -> Callable[[int], None] | None:
 
 def read_clock_raw(node) -> bool:
     """Give a node on sim time a raw /clock reader (``wire.clock_ns``) in place of rclpy's
-    typed one, with the TimeSource's QoS (best effort, depth 1). False: not on sim time."""
+    typed one, with the TimeSource's QoS (best effort, depth 1). False: not on sim time. A
+    payload that is no Clock is dropped (counted in the node's ``undecodable``, if it has one)
+    and leaves the clock where it was."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -134,11 +138,8 @@ def read_clock_raw(node) -> bool:
     set_sim_time = detach_time_sources([node])
     if set_sim_time is None:
         return False
-    clock_ns = wire.clock_ns
-
-    def on_clock(data: bytes) -> None:
-        set_sim_time(clock_ns(data))
-
+    on_clock = wire.raw_callback(node, topics.CLOCK, wire.clock_ns, set_sim_time,
+                                 getattr(node, "undecodable", None))
     topics.create_graph_subscription(
         node, ClockMsg, topics.CLOCK, on_clock,
         QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True, local=False)
@@ -164,6 +165,23 @@ def attach_sim_clock(node) -> str | None:
         node.set_sim_time = set_sim_time
         return "steps"
     return "clock" if read_clock_raw(node) else None
+
+
+def publish_status(publisher, name: str, values: dict, stamp_ns: int, message: str = "",
+                   warn: bool = False) -> None:
+    """One ``diagnostic_msgs/DiagnosticArray`` with one status ``name`` (e.g. ``ulpes_control:
+    inner_loop``) whose key/values are ``values`` as text, stamped ``stamp_ns``: a node's
+    counters on /diagnostics (the plant builds its own, with its hardware id)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from ulpes_common import topics
+
+    status = DiagnosticStatus(name=name, message=message,
+                              level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK)
+    status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    arr = DiagnosticArray(status=[status])
+    topics.ns_to_stamp(stamp_ns, arr.header.stamp)
+    publisher.publish(arr)
 
 
 def run_node(factory: Callable[[], object], executor_kind: str | None = None,

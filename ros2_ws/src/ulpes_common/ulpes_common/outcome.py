@@ -16,10 +16,14 @@ EXIT_FAILED = 1           #: an error that has no code of its own (start-up time
 EXIT_BAD_PARAMETER = 2    #: a parameter was refused at start (name, value, allowed range logged)
 EXIT_DIVERGED = 3         #: the plant's closed loop diverged (state restored, run stopped)
 EXIT_DEADLINE = 4         #: a deadline miss with ``command.on_timeout: stop``
+#: run_sim only: the graph ran, but its bag lacks steps of the plant's per-step topics (a
+#: recorder killed): summary status ``incomplete: <topic>: <what is missing>``
+EXIT_INCOMPLETE = 5
 
 #: exit code -> short reason
 REASONS = {EXIT_OK: "ok", EXIT_FAILED: "failed", EXIT_BAD_PARAMETER: "parameter error",
-           EXIT_DIVERGED: "diverged", EXIT_DEADLINE: "deadline miss"}
+           EXIT_DIVERGED: "diverged", EXIT_DEADLINE: "deadline miss",
+           EXIT_INCOMPLETE: "incomplete recording"}
 
 OUTCOME_DIR_ENV = "ULPES_OUTCOME_DIR"
 

@@ -33,6 +33,19 @@ PATIENT_JOINT_NAMES = ("patient_shoulder", "patient_elbow")
 #: lock-step message, so no step is lost at start-up; ~1 s of sim time at 1 kHz.
 GRAPH_HISTORY_DEPTH = 1000
 RECORDER_READY = "/ulpes/recorder/ready"
+#: What the recorder has written (``ulpes_common.recorder_gate``): the lock-step plant publishes
+#: the state of step k + :data:`RECORD_WINDOW` only once every recorder of the run confirmed step
+#: k, so no writer's keep-last history (:data:`GRAPH_HISTORY_DEPTH`) drops a step the recorder
+#: has not taken yet, however slow it is. A recorder hosted with the plant offers none: it takes
+#: the payloads at their publishers, no history lies between them.
+RECORDER_PROGRESS = "/ulpes/recorder/progress"
+#: Steps the plant may run ahead of what its slowest recorder wrote: half the writers' history,
+#: so a sample the shared-memory transport dropped still has half a history to be repaired in.
+RECORD_WINDOW = GRAPH_HISTORY_DEPTH // 2
+#: The plant's per-step topics: what a recorder's progress covers and ``recording_gaps`` judges
+#: (the controllers answer each state before the plant moves on, so their topics are never more
+#: than a step ahead of these).
+GATED_TOPICS = (CLOCK, EXO_JOINT_STATES, PATIENT_JOINT_STATES, INTERACTION)
 
 # How often a topic is published (the README's "rate" column and the recorder's gates).
 PER_STEP = "per-step"    # once per simulation step (1 kHz sim)
@@ -58,6 +71,10 @@ class Topic:
     visual: bool = False
     rate_text: str = ""  # README wording of the rate, when the constant is not enough
     raw: bool = False  # its node publishes exact CDR bytes (ulpes_common.cdr_messages, markers)
+    also_published_by: tuple = ()  # other nodes with a publisher of it (/diagnostics)
+    #: published only by a recorder in another process than the plant's: a recorder hosted
+    #: with the plant gets every payload from its publishers and holds no step back
+    apart_from_plant: bool = False
 
     def qos(self):
         return graph_qos(self.depth)
@@ -77,7 +94,8 @@ PUBLISHED = (
     Topic(INTERACTION, "ulpes_msgs/msg/Interaction", "plant", PER_STEP, "outer loop",
           raw=True),
     Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "plant", PERIODIC, "run_sim, tools",
-          rate_text="once per sim second (`diagnostics.period`)"),
+          rate_text="once per sim second (the plant's `diagnostics.period`)",
+          also_published_by=("outer_loop", "inner_loop")),
     Topic(ROBOT_DESCRIPTION, "std_msgs/msg/String", "plant", ONCE, "viewers", depth=1,
           visual=True),
     Topic(TF_STATIC, "tf2_msgs/msg/TFMessage", "plant", ONCE, "viewers", depth=1, visual=True),
@@ -96,6 +114,10 @@ PUBLISHED = (
           raw=True),
     Topic(RECORDER_READY, "std_msgs/msg/Empty", "recorder", ONCE, "plant (start-up gate)",
           depth=1),
+    Topic(RECORDER_PROGRESS, "std_msgs/msg/Header", "recorder", PERIODIC,
+          "plant (lock-step gate)", depth=1, raw=True,
+          rate_text="when what it wrote advanced, checked every 5 ms (wall); only from a "
+                    "recorder in another process than the plant", apart_from_plant=True),
 )
 TOPICS = {t.name: t for t in PUBLISHED}
 
@@ -117,10 +139,15 @@ GRAPH_TOPICS = {**{t.name: t.type for t in PUBLISHED if t.publisher != "recorder
 VISUALIZATION_TOPICS = {name: TOPICS[name].type for name in _DISPLAY}
 
 
-def published_topics(nodes, visualization: bool = True) -> tuple[Topic, ...]:
-    """The table's topics that ``nodes`` publish (the visual ones only with ``visualization``)."""
+def published_topics(nodes, visualization: bool = True,
+                     with_plant: bool = False) -> tuple[Topic, ...]:
+    """The table's topics that ``nodes`` publish (the visual ones only with ``visualization``;
+    with ``with_plant``, the nodes are hosted in the plant's process: no ``apart_from_plant``
+    topic)."""
     nodes = set(nodes)
-    return tuple(t for t in PUBLISHED if t.publisher in nodes and (visualization or not t.visual))
+    return tuple(t for t in PUBLISHED if (t.publisher in nodes or nodes & set(t.also_published_by))
+                 and (visualization or not t.visual)
+                 and not (with_plant and t.apart_from_plant))
 
 
 def recorder_ready_topics(nodes, visualization: bool = True, recorded=None) -> list[str]:
@@ -493,20 +520,31 @@ class PolledRawReader:
 
     def take_all(self, limit: int = 100_000) -> int:
         """Hand every message the middleware holds (at most ``limit``) to the callback."""
-        taken = 0
-        callback, msg_type = self.callback, self.msg_type
-        with self.handle:
-            take = self.handle.take_message
-            while taken < limit:
-                got = take(msg_type, True)
-                if got is None:
-                    break
-                callback(got[0])
-                taken += 1
-        return taken
+        return take_held(self, limit)
 
     def destroy(self) -> None:
         self.handle.destroy_when_not_in_use()
+
+
+def take_held(subscription, limit: int = 100_000) -> int:
+    """Hand every payload a raw DDS subscription holds now (at most ``limit``) to its callback,
+    ahead of the executor, which later finds nothing left to take for them: how a real-time
+    controller that fell behind reads up to the newest state before it answers. An in-process
+    reader (:class:`LocalSubscription`) holds nothing: its payloads come from the queue."""
+    handle = getattr(subscription, "handle", None)
+    if handle is None:
+        return 0
+    taken = 0
+    callback, msg_type = subscription.callback, subscription.msg_type
+    with handle:
+        take = handle.take_message
+        while taken < limit:
+            got = take(msg_type, True)
+            if got is None:
+                break
+            callback(got[0])
+            taken += 1
+    return taken
 
 
 def stamp_to_ns(stamp) -> int:

@@ -8,17 +8,29 @@ same patient state). Then it publishes the ``JointTorqueCommand`` stamped t_k an
 Start-up: the first answer waits until the topics of ``startup.wait_for_publishers`` have a
 publisher our reader matched, and our command writer has matched at least one reader and every
 reader of it in the graph (subscriptions are volatile: nothing published before a match arrives).
+
+Inputs that do not decode (``ulpes_common.wire``) are dropped and counted per reason; the node's
+/diagnostics status (``ulpes_control: inner_loop``, every simulated second) carries the counts.
+Real-time mode (``mode: realtime``, the plant's): it answers only the newest complete step it
+holds (read up to what its readers hold, ``topics.take_held``) and drops the older unanswered
+states (``skipped_states``).
 """
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.first_answer import FirstAnswerGate
-from ulpes_common.lockstep import CachedCount, StampInbox
-from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
+from ulpes_common.lockstep import (
+    CONTROLLER_MODE_PARAM,
+    STATUS_PERIOD_NS,
+    CachedCount,
+    StampInbox,
+)
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, publish_status
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, override_value, refuse_undeclared
 from ulpes_control.inner_loop import (
@@ -34,6 +46,7 @@ NODE_PARAMS = (
     ParamSpec("startup.wait_for_publishers", (),
               "topics that must have a publisher before the first step is answered (run_sim "
               "names the assist reference, so step 0 never runs without it)"),
+    CONTROLLER_MODE_PARAM,
     EXECUTOR_PARAM,
 )
 
@@ -62,20 +75,28 @@ class InnerLoopNode(Node):
             fail(self, exc)
         self._startup_topics = [t for t in p["startup.wait_for_publishers"] if t]
         self._started = False
+        self._realtime = p["mode"] == "realtime"
+        self._reading_ahead = False
+        self.counters = {"answered_steps": 0}
+        if self._realtime:
+            self.counters["skipped_states"] = 0
         pub, sub = topics.create_table_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("exo", "patient", "reference"))
-        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire);
+        # bytes that do not decode are dropped and counted.
+        self.undecodable = wire.DropCounts()
         subs = {}
         for name, msg_type, topic, decode in (
-                ("exo", JointState, topics.EXO_JOINT_STATES, wire.joint_state),
-                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
+                ("exo", JointState, topics.EXO_JOINT_STATES, wire.arm_state),
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.arm_state),
                 ("reference", AssistReference, topics.ASSIST_REFERENCE, wire.assist_reference)):
             subs[name] = sub(self, msg_type, topic, wire.raw_callback(
-                self, topic, decode, lambda m, name=name: self._on_input(name, m)),
-                topics.subscription_qos(topic=topic),
-                raw=True)
+                self, topic, decode, lambda m, name=name: self._on_input(name, m),
+                self.undecodable), topics.subscription_qos(topic=topic), raw=True)
         self._sub_reference = subs["reference"]
+        self._readers = list(subs.values())
         # Writers after readers: whoever sees our command writer has our readers too.
+        self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS)
         self._pub_state = pub(self, InnerLoopState, topics.INNER_STATE)
         self._pub_command = pub(self, JointTorqueCommand, topics.TORQUE_COMMAND)
         self._writers = {topics.TORQUE_COMMAND: self._pub_command,
@@ -97,7 +118,24 @@ class InnerLoopNode(Node):
         if stamp <= self._last_answered:
             return
         self._inbox.put(name, stamp, msg)
-        self._try_answer(stamp)
+        if self._reading_ahead:
+            return
+        if self._realtime:
+            self._answer_newest()
+        else:
+            self._try_answer(stamp)
+
+    def _answer_newest(self) -> None:
+        """Real-time: first what our readers hold already, then only the newest complete step."""
+        self._reading_ahead = True
+        try:
+            for reader in self._readers:
+                topics.take_held(reader)
+        finally:
+            self._reading_ahead = False
+        _, skipped = self._inbox.answer_newest("exo", self._try_answer,
+                                               after=self._last_answered)
+        self.counters["skipped_states"] += skipped
 
     def _startup_met(self) -> bool:
         """The start-up topics have publishers (matched by our reader where we have one), and our
@@ -115,23 +153,27 @@ class InnerLoopNode(Node):
         if self._started:
             self._startup_retry.cancel()
             return
+        if self._realtime:
+            self._answer_newest()
+            return
         for stamp in self._inbox.pending("exo"):
             self._try_answer(stamp)
 
-    def _try_answer(self, stamp: int) -> None:
+    def _try_answer(self, stamp: int) -> bool:
+        """Answer step ``stamp`` if its inputs are in (True: answered)."""
         inbox = self._inbox
         exo, patient = inbox.get("exo", stamp), inbox.get("patient", stamp)
         if exo is None or patient is None:
-            return
+            return False
         if not self._started:
             if not self._startup_met():
-                return  # inputs stay queued; the plant's lock-step waits for us
+                return False  # inputs stay queued; the plant's lock-step waits for us
             self._started = True
             self._startup_retry.cancel()
             self._reference_publishers.refresh()
         ref = inbox.get("reference", stamp)
         if ref is None and self._reference_publishers() > 0:
-            return
+            return False
         if self.set_sim_time is not None:
             self.set_sim_time(stamp)
         out = self.controller.update(
@@ -145,6 +187,24 @@ class InnerLoopNode(Node):
             out.torque_unsaturated, out.torque_saturated, out.funnel_violation))
         self._last_answered = stamp
         inbox.discard_through(stamp)
+        self.counters["answered_steps"] += 1
+        if stamp % STATUS_PERIOD_NS == 0:
+            self._publish_status(stamp)
+        return True
+
+    def _publish_status(self, stamp: int) -> None:
+        values = {**self.counters, **self.undecodable.diagnostic_values()}
+        publish_status(self._pub_diag, "ulpes_control: inner_loop", values, stamp,
+                       "real-time" if self._realtime else "lock-step",
+                       warn=self.undecodable.total > 0)
+
+    def on_shutdown(self) -> None:
+        if self.undecodable.total or self.counters.get("skipped_states"):
+            self.get_logger().info(
+                f"inner loop: {self.counters['answered_steps']} steps answered"
+                + (f", {self.counters['skipped_states']} older states skipped"
+                   if self._realtime else "")
+                + f"; undecodable payloads dropped: {self.undecodable.summary()}")
 
 
 def main(args=None) -> None:

@@ -4,9 +4,16 @@ Step k is answered once the patient joint state stamped t_k is in and, when the 
 step k−1 itself, the plant's ``Interaction`` of step k−1 (its strap and muscle torques feed the
 cycle's τ̄_a, Eq. 3.2). It publishes the ``AssistReference`` stamped t_k and, when a cycle ends at
 this step, a ``CycleReport``.
+
+Inputs that do not decode (``ulpes_common.wire``) are dropped and counted per reason; the node's
+/diagnostics status (``ulpes_control: outer_loop``, every simulated second) carries the counts.
+Real-time mode (``mode: realtime``, the plant's): it answers only the newest patient state it
+holds (read up to what its readers hold, ``topics.take_held``) and drops the older unanswered
+ones (``skipped_states``), so a node that fell behind answers the plant's present, not its past.
 """
 from __future__ import annotations
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -14,15 +21,21 @@ from visualization_msgs.msg import MarkerArray
 
 from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.first_answer import FirstAnswerGate
-from ulpes_common.lockstep import CachedCount, StampInbox
+from ulpes_common.lockstep import (
+    CONTROLLER_MODE_PARAM,
+    STATUS_PERIOD_NS,
+    CachedCount,
+    StampInbox,
+)
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
-from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, publish_status
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS, OuterLoopController
 from ulpes_control.trajectory import path_polyline
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
 
 NODE_PARAMS = (
+    CONTROLLER_MODE_PARAM,
     EXECUTOR_PARAM,
 )
 
@@ -42,17 +55,25 @@ class OuterLoopNode(Node):
             self.controller = OuterLoopController({s.name: p[s.name] for s in OUTER_LOOP_PARAMS})
         except ValueError as exc:
             fail(self, exc)
+        self._realtime = p["mode"] == "realtime"
+        self._reading_ahead = False
+        self.counters = {"answered_steps": 0}
+        if self._realtime:
+            self.counters["skipped_states"] = 0
         pub, sub = topics.create_table_publisher, topics.create_graph_subscription
         self._inbox = StampInbox(("patient", "interaction"))
-        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire).
-        for name, msg_type, topic, decode in (
-                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.joint_state),
-                ("interaction", Interaction, topics.INTERACTION, wire.interaction)):
+        # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire);
+        # bytes that do not decode are dropped and counted.
+        self.undecodable = wire.DropCounts()
+        self._readers = [
             sub(self, msg_type, topic, wire.raw_callback(
-                self, topic, decode, lambda m, name=name: self._on_input(name, m)),
-                topics.subscription_qos(topic=topic),
-                raw=True)
+                self, topic, decode, lambda m, name=name: self._on_input(name, m),
+                self.undecodable), topics.subscription_qos(topic=topic), raw=True)
+            for name, msg_type, topic, decode in (
+                ("patient", JointState, topics.PATIENT_JOINT_STATES, wire.arm_state),
+                ("interaction", Interaction, topics.INTERACTION, wire.interaction))]
         # Writers after readers: whoever sees our reference writer has our readers too.
+        self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS)
         self._pub_cycle = pub(self, CycleReport, topics.CYCLE_REPORT)
         self._pub_reference = pub(self, AssistReference, topics.ASSIST_REFERENCE)
         self._writers = {topics.ASSIST_REFERENCE: self._pub_reference,
@@ -81,15 +102,29 @@ class OuterLoopNode(Node):
         if self._last_answered is not None:
             self._startup_retry.cancel()
             return
-        for pending in self._inbox.pending("patient"):
-            if not self._try_answer(pending):
-                break
+        self._answer_pending()
 
     def _on_input(self, name: str, msg) -> None:
         self._inbox.put(name, msg.stamp_ns, msg)
-        for pending in self._inbox.pending("patient"):
-            if not self._try_answer(pending):
-                break
+        if not self._reading_ahead:
+            self._answer_pending()
+
+    def _answer_pending(self) -> None:
+        if not self._realtime:  # lock-step: every state, in order
+            for pending in self._inbox.pending("patient"):
+                if not self._try_answer(pending):
+                    break
+            return
+        # Real-time: first what our readers hold already, then only the newest state.
+        self._reading_ahead = True
+        try:
+            for reader in self._readers:
+                topics.take_held(reader)
+        finally:
+            self._reading_ahead = False
+        _, skipped = self._inbox.answer_newest("patient", self._try_answer,
+                                               after=self._last_answered)
+        self.counters["skipped_states"] += skipped
 
     def _try_answer(self, stamp: int) -> bool:
         if self._last_answered is not None and stamp <= self._last_answered:
@@ -131,7 +166,24 @@ class OuterLoopNode(Node):
                 f" next k_d = {report.next_duration:.3f} s")
         self._inbox.discard_through(stamp - 1)  # keep this step's interaction for step k+1
         self._last_answered = stamp
+        self.counters["answered_steps"] += 1
+        if stamp % STATUS_PERIOD_NS == 0:
+            self._publish_status(stamp)
         return True
+
+    def _publish_status(self, stamp: int) -> None:
+        values = {**self.counters, **self.undecodable.diagnostic_values()}
+        publish_status(self._pub_diag, "ulpes_control: outer_loop", values, stamp,
+                       "real-time" if self._realtime else "lock-step",
+                       warn=self.undecodable.total > 0)
+
+    def on_shutdown(self) -> None:
+        if self.undecodable.total or self.counters.get("skipped_states"):
+            self.get_logger().info(
+                f"outer loop: {self.counters['answered_steps']} steps answered"
+                + (f", {self.counters['skipped_states']} older states skipped"
+                   if self._realtime else "")
+                + f"; undecodable payloads dropped: {self.undecodable.summary()}")
 
 
 def main(args=None) -> None:

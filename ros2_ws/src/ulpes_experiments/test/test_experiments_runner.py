@@ -70,6 +70,8 @@ def test_argv_passes_composition_only_when_given(spec, tmp_path):
      "started:\n  --law x: inner_loop: parameter 'law' = 'x' is invalid: allowed one of: ipd\n",
      ("failed", "1 error in the parameters; nothing was started; --law x: inner_loop: parameter "
       "'law' = 'x' is invalid: allowed one of: ipd")),
+    (5, {"status": "incomplete: /clock: 2345 of 10000 steps"}, "", "",
+     ("incomplete", "/clock: 2345 of 10000 steps")),  # a recorder killed: not a result
     (0, {"status": "ok"}, "", "", ("ok", "")),
 ])
 def test_classify_old_and_new_statuses(code, summary, plant_log, output, expected):

@@ -11,6 +11,9 @@
   a filesystem every node mounts at the same path, like the repository itself), applies the
   study's analysis to the bag where it was written, and returns the summary: the tables need
   nothing else from the node.
+- ``--engine``: ``graph`` runs each run as a run_sim graph; ``direct`` runs the same models in
+  the task's own process with no middleware (``ulpes_bringup.direct``: the same bag and metrics,
+  held to the graph's by ``tests/test_direct_engine.py``).
 - :func:`run_jobs` submits a study's runs (all at once, or one at a time with ``serial``),
   prints one progress line (done/total, failures, ETA), turns a failed task into a failed run,
   and on Ctrl-C cancels the outstanding tasks (each stops its run_sim with SIGINT; force-killed
@@ -31,6 +34,10 @@ from ulpes_experiments.runner import TAG, RunSpec, read_summary, reusable, run_g
 from ulpes_experiments.tables import duration_text
 
 GRAPH_SLOTS = "ulpes_graph_slots"
+#: --engine: ``graph`` (run_sim) or ``direct`` (ulpes_bringup.direct); what the studies run on
+#: unless told.
+ENGINES = ("graph", "direct")
+DEFAULT_ENGINE = "graph"
 CANCEL_GRACE = 60.0  # wall seconds the cancelled runs get to stop their graphs cleanly
 
 
@@ -237,18 +244,22 @@ class _Silent:
 
 
 def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
-             serial: bool = False, stream=None, quiet: bool = False) -> list[dict]:
+             serial: bool = False, stream=None, quiet: bool = False,
+             engine: str | None = None) -> list[dict]:
     """Run every job as a Ray task (connect first); the summaries in job order. Reused runs
     (same key, finished) are not submitted. KeyboardInterrupt cancels everything outstanding,
     shuts a local instance down and propagates. ``quiet``: no progress line per run (a study
-    that shows its own); the cancellation notice is still written."""
+    that shows its own); the cancellation notice is still written. ``engine``: every job's
+    (``--engine``; None: each job's spec says)."""
     import ray
 
+    if engine is not None:
+        jobs = [with_engine(job, engine) for job in jobs]
     progress = Progress(study, len(jobs), _Silent() if quiet else stream)
     results: list[dict | None] = [None] * len(jobs)
     todo = []
     for i, job in enumerate(jobs):
-        old = reusable(Path(job.run_dir), job.spec.key()) if reuse else None
+        old = reusable(Path(job.run_dir), job.spec.key(), job.spec.engine) if reuse else None
         if old is not None:
             results[i] = with_analysis(job, old)
             progress.finished(results[i], job.name)
@@ -282,6 +293,13 @@ def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
     finally:
         progress.close()
     return results  # type: ignore[return-value]
+
+
+def with_engine(job: Job, engine: str) -> Job:
+    """``job`` run on ``engine`` (one of :data:`ENGINES`)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}: one of {', '.join(ENGINES)}")
+    return dataclasses.replace(job, spec=dataclasses.replace(job.spec, engine=engine))
 
 
 def cancel(refs: list, stream=None, grace: float = CANCEL_GRACE) -> None:
@@ -320,8 +338,8 @@ def _short(exc: BaseException) -> str:
 
 
 # ----- command lines ---------------------------------------------------------------------------
-def add_arguments(ap) -> None:
-    """The options every study script takes."""
+def add_arguments(ap, engine: str = DEFAULT_ENGINE) -> None:
+    """The options every study script takes; ``engine``: the study's default ``--engine``."""
     ap.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="run on the Ray cluster at ADDR (default: $RAY_ADDRESS, else a local "
                          "instance sized to this machine)")
@@ -332,6 +350,10 @@ def add_arguments(ap) -> None:
                          "domain IDs))")
     ap.add_argument("--composition", default=None,
                     help="run_sim --composition for every run (default: run_sim's own)")
+    ap.add_argument("--engine", choices=ENGINES, default=engine,
+                    help="graph: every run a ROS graph (run_sim); direct: the same models in "
+                         "the run's worker with no middleware, the same bag and metrics "
+                         f"(ulpes_bringup.direct; refused for real-time mode). Default: {engine}")
     ap.add_argument("--reuse", action="store_true",
                     help="keep run folders that finished with exactly the same parameters")
 
@@ -375,4 +397,5 @@ def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
     """A study's runs with the command line's engine options (:func:`session`): connect, run,
     disconnect; Ctrl-C cancels, cleans up and exits 130."""
     with session(study, args):
-        return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial)
+        return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial,
+                        engine=getattr(args, "engine", None))

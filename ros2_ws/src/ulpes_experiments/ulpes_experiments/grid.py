@@ -105,8 +105,9 @@ def run_analysis(summary: dict) -> dict:
     from ulpes_record.bag_reader import Bag
 
     t_d = float((summary.get("metrics") or {}).get("settling_time") or 0.5)
-    out = M.bag_extras(summary["bag"], t_d)
-    cols = Bag(summary["bag"]).columns([M.INNER, M.INTER, M.REF])
+    bag = Bag(summary["bag"])
+    cols = bag.columns([M.INNER, M.INTER, M.REF])  # one pass; bag_extras reuses its columns
+    out = M.bag_extras(bag, t_d)
     if all(cols.get(k) for k in (M.INNER, M.INTER, M.REF)):
         d = M.aligned(cols)
         out.update(violations_by_cycle(d["t"], d["violation"], d["cycle"], d["cycle_duration"],

@@ -71,11 +71,12 @@ def torque_limited_steps(t, tau_c, tau_m, t_d: float) -> dict:
             "limited_steps_after_Td": [int(v) for v in limited[after].sum(axis=0)]}
 
 
-def bag_extras(bag_path, t_d: float) -> dict:
-    """From the bag's InnerLoopState: :func:`funnel_usage` and :func:`torque_limited_steps`."""
-    from ulpes_record.bag_reader import Bag
+def bag_extras(bag, t_d: float) -> dict:
+    """From the bag's InnerLoopState: :func:`funnel_usage` and :func:`torque_limited_steps`
+    (``bag``: a path or an open ``Bag``, whose columns already read are not read again)."""
+    from ulpes_record.bag_reader import open_bag
 
-    cols = Bag(bag_path).columns([INNER])[INNER]
+    cols = open_bag(bag).columns([INNER])[INNER]
     if not cols or "tracking_error[0]" not in cols:
         return {}
     t = cols["header.stamp"]

@@ -3,13 +3,16 @@
     python3 scripts/montecarlo.py [--scenario case3] [--laws uptac,tde_smc,blf_smc] [--seeds 32]
                                   [--first-seed 0] [--duration S] [--out results/montecarlo]
                                   [--ray-address ADDR] [--serial] [--reuse]
+                                  [--engine direct|graph]
 
 Seed k is run_sim's ``--seed k``: in Case 3 it draws the Table-4 mass spread of the plant and the
 measurement noise (the tremor is deterministic), so rerunning seed k reproduces its summary.
-Every (law, seed) is one run of the full graph, a Ray task. Per law, over the runs that finished
-``ok``: the median, interquartile range and worst case of mean |e| after T_d (per joint), funnel
-violations after T_d, max |τ_m| (per joint) and the steps at the torque limit; runs that diverged
-or failed are counted beside them and listed with their reason.
+Every (law, seed) is one run, a Ray task: by default the direct engine (the graph's models
+without the middleware, ``ulpes_bringup.direct``), ``--engine graph`` the full graph. Per law,
+over the runs that finished ``ok``: the median, interquartile range and worst case of mean |e|
+after T_d (per joint), funnel violations after T_d, max |τ_m| (per joint) and the steps at the
+torque limit; runs that diverged or failed are counted beside them and listed with their
+reason.
 
 Writes ``results.md``, ``results.json`` (one entry per run: law, seed, status, reason, its
 summary; the per-law statistics) and ``boxplots.png`` (one panel per metric, a box per law with
@@ -156,7 +159,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None,
                     help="sim seconds per run (default: the scenario's)")
     ap.add_argument("--out", type=Path, default=repo / "results" / "montecarlo")
-    engine.add_arguments(ap)
+    engine.add_arguments(ap, engine="direct")  # the search phase (issue 31)
     return ap
 
 

@@ -5,6 +5,12 @@ overrides, law, duration, seed and composition. Its :meth:`RunSpec.key` (a hash 
 is stored in the run folder's ``summary.json``; a later study reuses the folder only if the key,
 and so every parameter, is the same (:func:`reusable`).
 
+``RunSpec.engine``: ``graph`` (run_sim, the ROS graph) or ``direct`` (``ulpes_bringup.direct``:
+the same models in one process, no middleware, in this process: the same run folder, bag and
+metrics, equal to the graph's by contract, ``tests/test_direct_engine.py``). The engine is not
+part of the key: a direct run may reuse a graph run's folder; a graph run never reuses a direct
+one (the graph's result is what the direct engine is checked against).
+
 :func:`run_graph` runs one spec: a wall-clock timeout, the retry of a run whose recording is
 incomplete (the runs are deterministic: only the recording can differ), the classification of the
 outcome (:func:`classify`) with a reason. It never raises for a run that failed, diverged or timed
@@ -37,8 +43,9 @@ from ulpes_record.metrics import PER_STEP_TOPICS, recording_gaps
 
 #: the summary key our record of a run goes under
 TAG = "experiment"
-#: final statuses of a run; ``timeout`` and ``interrupted`` are never reused
-STATUSES = ("ok", "diverged", "failed", "timeout", "interrupted")
+#: final statuses of a run; ``timeout`` and ``interrupted`` are never reused; ``incomplete``: the
+#: graph ran but its bag lacks steps (run_sim's exit status 5): not a result, retried
+STATUSES = ("ok", "diverged", "failed", "incomplete", "timeout", "interrupted")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +60,7 @@ class RunSpec:
     overrides: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
     composition: str | None = None
     scenario_name: str = "scenario"
+    engine: str = "graph"
 
     def key_fields(self) -> dict:
         return {"scenario_sha256": content_hash(self.scenario), "overrides": plain(self.overrides),
@@ -105,6 +113,8 @@ def classify(returncode, summary: Mapping | None, plant_log: str = "",
                             or "plant diverged")
     if status == "ok" and returncode == 0:
         return "ok", ""
+    if status.startswith("incomplete:"):  # the metrics would be of a part of the run
+        return "incomplete", status[len("incomplete:"):].strip()
     if status.startswith("failed:"):
         return "failed", status[len("failed:"):].strip()
     return "failed", _failure_reason(returncode, output)
@@ -158,11 +168,14 @@ def read_summary(run_dir: Path) -> dict:
         return {}
 
 
-def reusable(run_dir: Path, key: str) -> dict | None:
+def reusable(run_dir: Path, key: str, engine: str = "graph") -> dict | None:
     """The finished summary in ``run_dir`` if it was made with this key (same parameters), its
-    status is final (not timeout/interrupted) and its recording complete; else None."""
+    status is final (not timeout/interrupted) and its recording complete; else None. A
+    ``graph`` run reuses only a graph run's folder, a ``direct`` one either."""
     old = read_summary(run_dir)
     exp = old.get(TAG) or {}
+    if engine == "graph" and exp.get("engine", "graph") != "graph":
+        return None
     if (exp.get("key") == key and exp.get("status") in ("ok", "diverged", "failed")
             and exp.get("recording_complete")):
         old[TAG]["reused"] = True
@@ -173,14 +186,14 @@ def reusable(run_dir: Path, key: str) -> dict | None:
 # ----- running --------------------------------------------------------------------------------
 def run_graph(spec: RunSpec, run_dir: Path, repo: Path, timeout: float | None = None,
               retries: int = 2, reuse: bool = False) -> dict:
-    """Run ``spec`` into ``run_dir`` (replacing what is there, unless ``reuse`` finds the same
-    run finished). Returns run_sim's summary plus ``experiment`` = {status, reason, key, the spec's
-    fields, wall_time (last attempt), wall_time_total, attempts, returncode, recording_complete,
-    reused}; also written to ``run_dir/summary.json``."""
+    """Run ``spec`` on its engine into ``run_dir`` (replacing what is there, unless ``reuse``
+    finds the same run finished). Returns run_sim's summary plus ``experiment`` = {status,
+    reason, key, the spec's fields, engine, wall_time (last attempt), wall_time_total, attempts,
+    returncode, recording_complete, reused}; also written to ``run_dir/summary.json``."""
     run_dir = Path(run_dir).resolve()
     key = spec.key()
     if reuse:
-        old = reusable(run_dir, key)
+        old = reusable(run_dir, key, spec.engine)
         if old is not None:
             return old
     total = 0.0
@@ -189,7 +202,9 @@ def run_graph(spec: RunSpec, run_dir: Path, repo: Path, timeout: float | None = 
         exp = summary[TAG]
         total += exp["wall_time"]
         exp["attempts"], exp["wall_time_total"] = attempt, round(total, 1)
-        if exp["recording_complete"] or exp["status"] in ("timeout", "interrupted"):
+        # A direct run records what it computes: another attempt would give the same bag.
+        if (exp["recording_complete"] or exp["status"] in ("timeout", "interrupted")
+                or spec.engine == "direct"):
             break
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -222,6 +237,8 @@ def _run_once(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout) -> di
     scen_file = write_scenario(spec.variant(), run_dir / f"{spec.scenario_name}.yaml")
     cmd = spec.argv(scen_file, run_dir, repo)
     timeout = timeout if timeout is not None else default_timeout(spec.duration)
+    if spec.engine == "direct":
+        return _run_direct(spec, key, run_dir, repo, timeout, cmd[2:])
     env = dict(os.environ)
     env.pop("RAY_ADDRESS", None)
     t0 = time.monotonic()
@@ -242,13 +259,43 @@ def _run_once(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout) -> di
     summary = read_summary(run_dir)
     status, reason = classify(code, summary, _read(run_dir / "logs" / "plant.log"),
                               _read(run_dir / "run_sim.out"))
+    return _tagged(spec, key, run_dir, code, wall, status, reason, summary)
+
+
+def _tagged(spec: RunSpec, key: str, run_dir: Path, code, wall: float, status: str,
+            reason: str, summary: dict) -> dict:
+    """``summary`` with our record of the run (:data:`TAG`), also written to the folder."""
     summary.setdefault("run_folder", str(run_dir))
     summary[TAG] = dict(spec.key_fields(), scenario_name=spec.scenario_name, key=key,
-                        status=status, reason=reason, wall_time=round(wall, 1), reused=False,
-                        returncode=code,
+                        engine=spec.engine, status=status, reason=reason,
+                        wall_time=round(wall, 1), reused=False, returncode=code,
                         recording_complete=recording_complete(summary, spec.duration))
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _run_direct(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout: float,
+                options: list[str]) -> dict:
+    """``spec`` by the direct engine, in this process, with run_sim's options: what run_sim
+    would print goes to ``run_sim.out``. Ctrl-C (or Ray's cancel) ends the run, then
+    propagates."""
+    import contextlib
+
+    from ulpes_bringup import direct
+
+    t0 = time.monotonic()
+    with open(run_dir / "run_sim.out", "w") as out, contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(out):
+        try:
+            code: Any = direct.main(options, repo=repo, deadline=t0 + timeout)
+        except SystemExit as exc:  # run_sim's own usage error: a failed run, not a dead task
+            code = exc.code if isinstance(exc.code, int) else 2
+    if code == 130:
+        raise KeyboardInterrupt
+    wall = time.monotonic() - t0
+    summary = read_summary(run_dir)
+    status, reason = classify(code, summary, "", _read(run_dir / "run_sim.out"))
+    return _tagged(spec, key, run_dir, code, wall, status, reason, summary)
 
 
 def stop(proc: subprocess.Popen) -> None:

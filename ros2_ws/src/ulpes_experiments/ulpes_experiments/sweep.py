@@ -5,8 +5,9 @@
                              [--alpha 0.5,1,2] [--eps 1/9,1/7,1/5,1/4]
                              [--offsets 0,5e-4,5e-3,2e-2] [--seed N]
 
-One short Case-1 run per point, each the full graph through scripts/run_sim.py (quiet, no
-plots), each a Ray task (engine options: --ray-address, --serial, --slots, --composition):
+One short Case-1 run per point, each a Ray task (engine options: --ray-address, --serial,
+--slots, --composition; ``--engine``: ``direct`` by default, the graph's models without the
+middleware, ``ulpes_bringup.direct``; ``graph``: the full graph through scripts/run_sim.py):
 
 (a) exoskeleton reflected inertia J_r (plant ``exo.armature``, both joints) × TDE input gain α
     (inner-loop TDE α, names.PARAMETERS['tde_alpha']), for every law of ``--laws``. TDE is
@@ -404,7 +405,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
     ap.add_argument("--offsets", default=",".join(T.g(v) for v in DEFAULT_OFFSETS),
                     help="initial exo offsets [rad] of part (c)")
     ap.add_argument("--seed", type=int, default=None)
-    engine.add_arguments(ap)
+    engine.add_arguments(ap, engine="direct")  # the search phase (issue 31)
     return ap
 
 

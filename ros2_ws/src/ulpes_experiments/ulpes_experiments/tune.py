@@ -5,6 +5,7 @@
                             [--holdout-seeds M] [--holdout-first-seed F] [--holdout-duration S]
                             [--sampler-seed N] [--set NODE.PARAM=VALUE] [--resume]
                             [--ray-address ADDR] [--serial] [--slots N] [--reuse]
+                            [--engine direct|graph]
 
 For each law in turn, N trials of Optuna's TPE sampler through the ask-and-tell API: each batch
 of trials is asked, every trial is K real runs of the graph (seeds 0…K−1, run_sim's default
@@ -24,6 +25,10 @@ law), so the same command gives the same trials. ``results.json`` is rewritten a
 batches (the seeded sampler proposes them again; checked) and told their recorded scores — and
 goes on; the runs of an interrupted batch that had finished are reused by their key. Ctrl-C
 cancels the runs in flight (the engine stops their graphs) and leaves no process behind.
+
+The trials run on the direct engine by default (``ulpes_bringup.direct``: the same models, bag
+and metrics without the middleware; ``--engine graph``: the graph); the held-out runs are always
+the graph's.
 
 Then the held-out check: each law's best gains and its paper gains, each on M seeds the tuner
 never saw (``--holdout-first-seed`` 1000 on) when the scenario draws at random (Case 3: masses,
@@ -199,7 +204,7 @@ def trial_record(law: str, number: int, point: Mapping[str, float], gains: Mappi
 # ----- progress -------------------------------------------------------------------------------
 class TrialProgress(engine.Progress):
     """One line per law's study: ``tune uptac: 12/40 trials (10 resumed), 1 failed, best 0.0123
-    (trial 7), 5m10s, ETA 15m`` (ETA from the trials run in this session)."""
+    (trial 7), 5m10s, ETA 15m`` (ETA from the trials run in this invocation)."""
 
     def __init__(self, law: str, total: int, stream=None, now=time.monotonic):
         super().__init__(f"tune {law}", total, stream, now)
@@ -256,11 +261,13 @@ class Context:
     batch: int = 1                    # trials per batch (recorded with the study)
     startup: int = 2                  # TPE's random start-up trials (recorded)
     stream: Any = None
+    engine: str = "graph"             # the trials' (--engine); the held-out runs are the graph's
 
-    def spec(self, law: str, gains: Mapping, seed: int, duration: float) -> RunSpec:
+    def spec(self, law: str, gains: Mapping, seed: int, duration: float,
+             engine: str | None = None) -> RunSpec:
         over = names.merge(self.set_overrides, {"inner_loop": dict(gains)})
         return RunSpec(self.base, law, duration, seed, over, self.composition,
-                       self.scenario_name)
+                       self.scenario_name, engine or self.engine)
 
 
 def startup_trials(trials: int) -> int:
@@ -368,7 +375,7 @@ def heldout(ctx: Context, record: dict) -> dict:
     jobs, where = [], {}
     for law, variant, gains in plan:
         for k in ctx.holdout_seeds:
-            spec = ctx.spec(law, gains, k, ctx.holdout_duration)
+            spec = ctx.spec(law, gains, k, ctx.holdout_duration, engine="graph")
             if spec.key() not in where:
                 where[spec.key()] = len(jobs)
                 jobs.append(engine.Job(f"{law}/{variant}/seed{k}", spec,
@@ -509,14 +516,15 @@ def setup(args, repo: Path) -> Context:
                    sampler_seed=args.sampler_seed, set_overrides=overrides,
                    composition=args.composition, serial=args.serial,
                    reuse=bool(args.reuse or args.resume), paper=paper, spaces=spaces,
-                   holdout_seeds=hold, holdout_duration=hold_duration, random_draws=draws)
+                   holdout_seeds=hold, holdout_duration=hold_duration, random_draws=draws,
+                   engine=args.engine)
 
 
 def config_of(ctx: Context, args) -> dict:
     return {"scenario": ctx.scenario_name, "scenario_sha256": content_hash(ctx.base),
             "sets": list(args.set), "duration": ctx.duration, "seeds": ctx.seeds,
             "objective": ctx.objective.name, "sampler_seed": ctx.sampler_seed,
-            "composition": ctx.composition}
+            "composition": ctx.composition, "engine": ctx.engine}
 
 
 def open_record(ctx: Context, args, path: Path) -> dict:
@@ -562,7 +570,7 @@ def parser(repo: Path) -> argparse.ArgumentParser:
                     help="a parameter of every run (repeatable; not a tuned gain)")
     ap.add_argument("--resume", action="store_true",
                     help=f"continue the study in --out from its {RESULTS}")
-    engine.add_arguments(ap)
+    engine.add_arguments(ap, engine="direct")  # the search phase (issue 31)
     ap.set_defaults(composition="one-process")
     return ap
 

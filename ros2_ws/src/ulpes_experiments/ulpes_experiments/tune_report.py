@@ -140,14 +140,16 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
     md = [f"# Tuning: {', '.join(T.law_label(law) for law in ctx.laws)} on {ctx.scenario_name}",
           "",
           f"Produced by `{record.get('command', '')}` in {T.duration_text(wall)} wall (this "
-          f"session). Every law gets the same budget: {ctx.trials} trials of "
+          f"invocation). Every law gets the same budget: {ctx.trials} trials of "
           f"{record.get('sampler', '')} in batches of {record.get('batch_size')} (the free "
           f"graph slots / seeds); a trial is {len(ctx.seeds)} run"
           f"{'s' * (len(ctx.seeds) != 1)} (seed{'s' * (len(ctx.seeds) != 1)} {seeds}) of "
           f"{ctx.duration:g} s of the graph (scenario {ctx.scenario_name}"
           + (f", `--set {' --set '.join(record['config']['sets'])}`"
              if record["config"].get("sets") else "")
-          + f", composition {ctx.composition or 'run_sim default'}). Trial 0 of each law is the "
+          + (f", composition {ctx.composition or 'run_sim default'}" if ctx.engine == "graph"
+             else ", the direct engine (ulpes_bringup.direct; held-out runs on the graph)")
+          + "). Trial 0 of each law is the "
           "scenario's (the paper's) gains. Only the gains each law declares tunable are "
           "searched; the funnels, the plant and the scenario are the same for every law.", "",
           f"Objective `{obj.name}` (lower is better): {obj.formula}; over the seeds: the "

@@ -1,17 +1,19 @@
 """The recorder's writer process (ulpes_record.bag_process): every shipped byte arrives, in
 order, also while signals interrupt the pipe writes; the child's own error is what close()
-reports."""
+reports; what it confirms is written; a full disk stops it with a named failure."""
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import threading
+import time
 
 import pytest
 
 from record_synth import Messages, stamp
 from ulpes_record.bag_process import ProcessBagSink, _write_all
-from ulpes_record.bag_reader import Bag
+from ulpes_record.bag_reader import Bag, repair
 from ulpes_record.bag_writer import message_definition
 
 CLOCK = "rosgraph_msgs/msg/Clock"
@@ -100,3 +102,54 @@ def test_close_reports_the_childs_own_error(tmp_path, msgs):
     sink._ship()
     with pytest.raises(RuntimeError, match="UnpicklingError"):
         sink.close()
+
+
+def _until(cond, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def test_the_child_confirms_the_gated_topics_as_far_as_it_wrote_them(tmp_path, msgs):
+    sink = ProcessBagSink(tmp_path / "bag", chunk_size=65536, compression="zstd")
+    k_clock = sink.register("/clock", CLOCK, message_definition(CLOCK), gated=True)
+    k_str = sink.register("/str", STRING, message_definition(STRING))  # not gated
+    for n in range(100):
+        sink.put_clock((k_clock, msgs.cdr(CLOCK, clock=stamp(n * 1e-3))))
+    sink.put((k_str, msgs.cdr(STRING, data="x")))
+    assert sink.confirmed_ns is None  # nothing shipped: nothing confirmed
+    sink._ship()
+    _until(lambda: sink.confirmed_ns == 99_000_000)
+    assert sink.close() == {"/clock": 100, "/str": 1}
+    assert sink.failure is None
+
+
+def test_a_full_disk_stops_the_child_with_a_named_failure(tmp_path, msgs):
+    limit = 256 * 1024
+    sink = ProcessBagSink(tmp_path / "bag", chunk_size=4096, compression="none")
+    resource.prlimit(sink._proc.pid, resource.RLIMIT_FSIZE, (limit, limit))  # the child's only
+    key = sink.register("/clock", CLOCK, message_definition(CLOCK), gated=True)
+    n = 0
+    while sink.failure is None and n < 200_000:
+        for _ in range(500):
+            sink.put_clock((key, msgs.cdr(CLOCK, clock=stamp(n * 1e-3))))
+            n += 1
+        sink._ship()
+        time.sleep(0.005)
+    _until(lambda: sink.failure is not None)
+    written = int(sink.failure.split("disk full after ")[1].split(" steps")[0])
+    mcap = tmp_path / "bag" / "bag_0.mcap"
+    assert sink.failure == f"disk full after {written} steps ({mcap})", sink.failure
+    assert 0 < written < n
+    assert sink.confirmed_ns is not None and sink.confirmed_ns < written * 1_000_000
+    with pytest.raises(RuntimeError, match="disk full after"):
+        sink.close()
+    assert sink._proc.poll() is not None  # nothing left running
+    assert mcap.stat().st_size <= limit
+    bag = Bag(tmp_path / "bag")  # what the completed chunks hold, in order
+    times = [t for _topic, _type, t, _data in bag.raw_messages()]
+    assert bag.truncated and 0 < len(times) <= written
+    assert times == [i * 1_000_000 for i in range(len(times))]
+    fixed = Bag(repair(tmp_path / "bag", tmp_path / "fixed"))
+    assert not fixed.truncated and fixed.message_count == len(times)

@@ -274,3 +274,29 @@ def test_recording_gaps_names_what_the_bag_lost_of_the_plants_topics():
     del short["message_counts"]["/ulpes/exo/joint_states"]
     assert "/ulpes/exo/joint_states: no message" in recording_gaps(short)
     assert recording_gaps({}, 10) == [f"{t}: no message" for t in PLANT_STEP_TOPICS]
+
+
+#: compute_metrics of the synthetic bag, every value as the code gave it before the reader and
+#: the summary were made faster (issue 30): a faster read must give the same digits.
+METRICS_GOLDEN = Path(__file__).with_name("metrics_golden.json")
+
+
+def test_metrics_of_the_synthetic_bag_are_pinned_digit_for_digit(synthetic_bag):
+    folder, _rows, _a = synthetic_bag
+    got = json.loads(json.dumps(compute_metrics(folder)))
+    pinned = json.loads(METRICS_GOLDEN.read_text())
+    differing = {k: (pinned.get(k), got.get(k)) for k in pinned.keys() | got.keys()
+                 if pinned.get(k) != got.get(k)}
+    assert not differing, f"metrics (pinned, got) that changed: {differing}"
+
+
+if __name__ == "__main__":
+    # Regenerate the golden file after an intended change of a metric, in the venv with the
+    # workspace sourced: python ros2_ws/src/ulpes_record/test/test_record_metrics.py
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _write(Path(tmp) / "synthetic", Messages(*T.values()))
+        METRICS_GOLDEN.write_text(json.dumps(compute_metrics(Path(tmp) / "synthetic"),
+                                             indent=1, sort_keys=True) + "\n")
+    print(f"wrote {METRICS_GOLDEN}")

@@ -13,6 +13,14 @@ ulpes_record.bag_process``) owns the :class:`~ulpes_record.bag_writer.BagWriter`
 ``real_time_factor``, ``max_backlog``, ``clock_span``) and the BagWriter calls the recorder makes
 before its first message (``add_metadata``, ``add_attachment``, ``set_custom_data``).
 
+Progress and failure: after each batch the child answers with how far it has written the gated
+topics (``{"confirmed": ns}``, one line on its stdout, only when it advanced), which the parent's
+reply thread makes :attr:`~ulpes_record.bag_sink.SinkQueue.confirmed_ns`: what the recorder
+confirms to the lock-step plant is written, not merely queued in this process. A write that
+fails (``ENOSPC``, ``EFBIG``: a full disk, a file-size limit) ends the child with
+``{"failure": "disk full after N steps (<file>)"}``; so does the child's own end before the
+parent closed it (``failure``: it stopped). The recorder then stops the run, naming the cause.
+
 Failure behaviour: the child ignores SIGINT/SIGTERM (a Ctrl-C reaches the whole process group; the
 recorder decides when the bag closes) and closes the bag when its input ends, so a recorder that
 dies (even by SIGKILL) still leaves a complete bag of everything it shipped. A SIGKILL of the
@@ -20,6 +28,7 @@ whole group leaves what the MCAP's completed chunks hold, as with the thread.
 """
 from __future__ import annotations
 
+import io
 import json
 import pickle
 import resource
@@ -33,7 +42,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .bag_sink import BagSink, SinkQueue
+from .bag_sink import BagSink, SinkQueue, write_failure
 from .bag_writer import BagExistsError, BagWriter
 
 _LENGTH = struct.Struct("<Q")
@@ -60,6 +69,35 @@ class ProcessBagSink(SinkQueue):
             cls = BagExistsError if reply["error"] == "BagExistsError" else OSError
             raise cls(reply["message"])
         self.folder = Path(reply["folder"])
+        self._closing = False
+        self._result: dict = {}  # the child's last word: {"counts": ...} or {"error": ...}
+        self._replies = threading.Thread(target=self._read_replies, name="bag_replies",
+                                         daemon=True)
+        self._replies.start()
+
+    def _read_replies(self) -> None:
+        """The child's answers: progress as it goes, a failure, the final counts (or error)."""
+        # Buffered from here on (the handshake's readline of the raw pipe took no byte more);
+        # a raw pipe's readline reads one byte per system call.
+        for line in io.BufferedReader(self._proc.stdout):
+            try:
+                reply = json.loads(line)
+            except ValueError:
+                continue
+            if "confirmed" in reply:
+                self.confirmed_ns = reply["confirmed"]
+            elif "failure" in reply:
+                self.failure = reply["failure"]
+            else:
+                self._result = reply
+        if not self._closing and self.failure is None:  # it ended before we closed it
+            code = self._proc.wait()
+            if "error" in self._result:
+                self.failure = f"bag writer process failed: {self._result['error']!r}"
+            else:
+                self.failure = (f"the bag writer process stopped (exit status {code})"
+                                if code >= 0 else
+                                f"the bag writer process was killed (signal {-code})")
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         self._queue.append((_METADATA, (name, dict(data))))
@@ -77,6 +115,7 @@ class ProcessBagSink(SinkQueue):
     def close(self, final_metadata: Mapping[str, Mapping[str, Any]] | None = None,
               timeout: float | None = 60.0) -> dict[str, int]:
         """Ship what is queued, close the bag in the child; messages written per topic."""
+        self._closing = True
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
@@ -88,12 +127,14 @@ class ProcessBagSink(SinkQueue):
         except OSError:
             pass
         try:
-            out = self._proc.stdout.read()
             self._proc.wait(timeout)
         except subprocess.TimeoutExpired:
             self._proc.kill()
             raise RuntimeError("the bag writer process did not finish in time") from None
-        result = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
+        self._replies.join(timeout)
+        if self.failure is not None:
+            raise RuntimeError(self.failure)
+        result = self._result
         if self.error is not None or "counts" not in result:
             # the child's own reason first: a broken pipe here only says that it stopped reading
             why = result.get("error") or self.error or f"exit status {self._proc.returncode}"
@@ -104,7 +145,10 @@ class ProcessBagSink(SinkQueue):
     def _ship(self) -> None:
         queue = self._queue
         n = len(queue)
-        if not n or self.error is not None:
+        if not n:
+            return
+        if self.error is not None or self.failure is not None:  # nowhere to go: let it go
+            queue.clear()
             return
         if n > self.max_backlog:
             self.max_backlog = n
@@ -169,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     queue = sink._queue
     stdin = sys.stdin.buffer
     final = None
+    confirmed = None
     next_refresh = time.monotonic() + sink._metadata_period
     try:
         while final is None:
@@ -193,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
                     final = item
             sink._drain()
             bag.flush()
+            if sink.confirmed_ns != confirmed:  # the recorder's answer to the plant's gate
+                confirmed = sink.confirmed_ns
+                _reply({"confirmed": confirmed})
             if time.monotonic() >= next_refresh:
                 bag.refresh_metadata()
                 next_refresh = time.monotonic() + sink._metadata_period
@@ -201,6 +249,9 @@ def main(argv: list[str] | None = None) -> int:
         final.setdefault("ulpes_sim.recording", {})["writer_cpu_s"] = \
             f"{usage.ru_utime + usage.ru_stime:.3f}"
         counts = sink.close(final)
+    except OSError as exc:  # no room (or no file): what the completed chunks hold is the bag
+        _reply({"failure": write_failure(exc, sink.clock_written, bag.mcap_path)})
+        return 1
     except Exception as exc:  # reported to the recorder, which says so in its log
         _reply({"error": f"{type(exc).__name__}: {exc}"})
         return 1

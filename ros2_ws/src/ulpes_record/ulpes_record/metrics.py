@@ -25,7 +25,10 @@ Definitions (stamps are the messages' header stamps, sim time):
   /diagnostics status (``ulpes_sim: plant``); in real-time mode also ``realtime`` (see
   :data:`REALTIME_KEYS`);
 * ``missing_steps``: per per-step topic, steps absent from the bag (late start or gaps): 0 when
-  the recording is complete (see :func:`missing_steps`).
+  the recording is complete (see :func:`missing_steps`);
+* ``message_counts``: per topic, its messages; of the per-step topics and those read above, the
+  messages that decode (``Bag.decoded_counts``: the bag also holds, as they came, payloads an
+  outside publisher sent that do not).
 """
 from __future__ import annotations
 
@@ -65,6 +68,9 @@ UNSTEADY_TOPICS = (graph.ROSOUT, "/parameter_events", "/ulpes/recorder/ready", "
 
 METRIC_TOPICS = (graph.INNER_STATE, graph.ASSIST_REFERENCE, graph.INTERACTION,
                  graph.CYCLE_REPORT)
+#: Every topic :func:`compute_metrics` reads, in one ``Bag.columns`` call (one pass over the
+#: file; the bag keeps the columns, so :func:`plant_diagnostics` after it reads nothing again).
+SUMMARY_TOPICS = METRIC_TOPICS + (graph.DIAGNOSTICS,)
 
 
 def _first_parameter(bag: Bag, candidates, default):
@@ -102,16 +108,55 @@ def _number(text: str):
     return text
 
 
-def plant_diagnostics(bag: Bag) -> dict[str, Any] | None:
-    """Key/values of the plant's last /diagnostics status, numbers parsed; None if none."""
-    last = None
-    for _topic, _t, msg in bag.messages([graph.DIAGNOSTICS]):
-        for status in msg.status:
-            if PLANT_STATUS in status.name:
-                last = status
-    if last is None:
-        return None
-    return {kv.key: _number(kv.value) for kv in last.values}
+def plant_diagnostics(bag: Bag, status: str = PLANT_STATUS) -> dict[str, Any] | None:
+    """Key/values of the plant's last /diagnostics status (or the last whose name contains
+    ``status``), numbers parsed; None if none.
+
+    From the topic's columns (``status[i].values[j].key``, ...: a message with fewer entries
+    than another has ``""`` there, so an entry with an empty key is not one)."""
+    cols = bag.columns([graph.DIAGNOSTICS])[graph.DIAGNOSTICS]
+    statuses = []  # per status index i: (its name column, [(key column, value column)])
+    i = 0
+    while f"status[{i}].name" in cols:
+        pairs = []
+        j = 0
+        while f"status[{i}].values[{j}].key" in cols:
+            pairs.append((cols[f"status[{i}].values[{j}].key"],
+                          cols[f"status[{i}].values[{j}].value"]))
+            j += 1
+        statuses.append((cols[f"status[{i}].name"], pairs))
+        i += 1
+    n = len(cols.get("log_time", ()))
+    for row in range(n - 1, -1, -1):  # the last message, the last plant status in it
+        for names, pairs in reversed(statuses):
+            if status in str(names[row]):
+                return {str(k[row]): _number(str(v[row])) for k, v in pairs if str(k[row])}
+    return None
+
+
+#: The nodes whose raw readers count what does not decode, and their /diagnostics statuses.
+UNDECODABLE_STATUSES = {"plant": "ulpes_sim: plant", "outer_loop": "ulpes_control: outer_loop",
+                        "inner_loop": "ulpes_control: inner_loop"}
+
+
+def undecodable_payloads(bag: Bag) -> dict[str, dict[str, int]]:
+    """Per node, the payloads its raw readers dropped because they did not decode, per reason
+    (``ulpes_common.wire.REASONS``): the node's last /diagnostics status, the recorder's /clock
+    reads from the bag's recording info. Only the nodes that dropped any."""
+    found = {}
+    for node, status in UNDECODABLE_STATUSES.items():
+        diag = plant_diagnostics(bag, status) or {}
+        counts = {k.split(".", 1)[1]: v for k, v in diag.items()
+                  if k.startswith("undecodable.") and v}
+        if counts:
+            found[node] = counts
+    try:
+        clock = json.loads(bag.recording_info.get("undecodable_clock") or "{}")
+    except ValueError:
+        clock = {}
+    if any(clock.values()):
+        found["recorder"] = {k: v for k, v in clock.items() if v}
+    return found
 
 
 def _joint_array(cols: dict, field: str) -> np.ndarray | None:
@@ -143,20 +188,18 @@ PER_STEP_TOPICS = (graph.CLOCK, graph.EXO_JOINT_STATES, graph.PATIENT_JOINT_STAT
 def missing_steps(bag: Bag, step: float | None) -> dict[str, int] | None:
     """Per per-step topic, steps absent from the bag: before its first message (counted from the
     earliest first message of all per-step topics) and between its first and last, from the log
-    times and counts alone (log time = the step's stamp). Not counted: steps lost at the end."""
+    times alone (log time = the step's stamp). Of the messages that decode, and each log time
+    once: a payload an outside publisher sent is in the bag as it came (``Bag.undecodable``),
+    and one that decodes is logged at its topic's previous log time (``bag_sink``): neither adds
+    a step, nor does a state published twice. Not counted: steps lost at the end."""
     if not step or step <= 0:
         return None
-    spans = {t: bag.time_range_ns(t) for t in PER_STEP_TOPICS}
-    spans = {t: s for t, s in spans.items() if s is not None}
-    if not spans:
+    cols = bag.columns(list(PER_STEP_TOPICS))
+    times = {t: np.unique(c["log_time"]) for t, c in cols.items() if c}
+    if not times:
         return None
-    start = min(s[0] for s in spans.values())
-    topics = bag.topics
-    out = {}
-    for topic, (_first, last) in spans.items():
-        expected = int(round((last - start) / 1e9 / step)) + 1
-        out[topic] = expected - topics[topic].count
-    return out
+    start = min(t[0] for t in times.values())
+    return {topic: int(round((t[-1] - start) / step)) + 1 - len(t) for topic, t in times.items()}
 
 
 #: The per-step topics the plant publishes once a step whatever the controllers do: what the
@@ -202,7 +245,7 @@ def _clean(value):
 def compute_metrics(bag_path: str | Path | Bag) -> dict[str, Any]:
     """The run summary of one bag (see module docstring); JSON-serialisable."""
     bag = open_bag(bag_path)
-    cols = bag.columns(list(METRIC_TOPICS))
+    cols = bag.columns(list(SUMMARY_TOPICS))
     inner, ref, inter, cycle = (cols[t] for t in METRIC_TOPICS)
     t_d = settling_time(bag)
     run = bag.run_info
@@ -294,12 +337,16 @@ def compute_metrics(bag_path: str | Path | Bag) -> dict[str, Any]:
     # A recorder that fell behind loses messages silently (publishers keep the last 1000):
     # this says whether the per-step topics above are complete.
     step = None
-    for cols_ in (inner, inter, ref):
+    # The plant's interaction first: it has every step in both modes (a real-time controller
+    # answers only the newest state it holds, so its topics may skip steps).
+    for cols_ in (inter, inner, ref):
         if cols_ and len(cols_["header.stamp"]) > 2:
             step = float(np.median(np.diff(cols_["header.stamp"])))
             break
+    # What decodes: payloads an outside publisher sent are in the bag (as they came), not steps.
+    counts = bag.decoded_counts(PER_STEP_TOPICS)
     m["missing_steps"] = missing_steps(bag, step)
-    m["message_counts"] = {name: info.count for name, info in sorted(bag.topics.items())
+    m["message_counts"] = {name: n for name, n in sorted(counts.items())
                            if name not in UNSTEADY_TOPICS}
     # When each stamped topic's recording began (its first header stamp, sim time): 0 for the
     # graph's own per-step topics; later for a topic found by discovery (a client's), whose

@@ -11,24 +11,87 @@
 
 ``overlay_plots({label: bag}, out_dir)`` draws the same kinds with one curve per bag (several
 laws on one scenario). Figures whose topics are missing from a bag are skipped.
+
+Lines are drawn at display resolution: a curve of more samples than its figure has pixel
+columns is cut to :func:`envelope`'s samples (per pixel column the first, lowest, highest and
+last one), which draws the same pixels, so a one-step spike (a cycle change) stays; matplotlib's
+path simplification does the rest. matplotlib is imported only when a figure is drawn, so the
+topic list (:data:`PLOT_TOPICS`) costs nothing to import.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ulpes_common import topics as graph
 
 from .bag_reader import Bag, open_bag
 from .metrics import JOINTS, settling_time, torque_limits
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 PLOT_TOPICS = (graph.INNER_STATE, graph.ASSIST_REFERENCE, graph.INTERACTION, graph.CYCLE_REPORT,
                graph.EXO_JOINT_STATES)
 KINDS = ("a_cycles", "b_tracking", "c_assist_torque", "d_endpoint", "e_motor_torque")
 _DPI = 120
+#: What the figures draw with, whatever a user's matplotlibrc says: simplified paths (merging
+#: segments that differ by less than 1/9 of a pixel).
+_RC = {"path.simplify": True, "path.simplify_threshold": 1 / 9}
+
+
+def envelope(x, y=None, columns: int = 1000) -> np.ndarray:
+    """Indices of the samples that draw a curve at ``columns`` pixel columns: per column the
+    first, the lowest, the highest and the last sample, in sample order.
+
+    ``envelope(t, v)`` of a curve over a non-decreasing t (a time series): columns along t,
+    extremes of v. Otherwise (a path in the plane, ``envelope(x, y)``, or one series,
+    ``envelope(v)``): columns along the sample index, extremes of every coordinate. The line
+    through these samples covers, in each column, the span the line through all of them covers
+    (a single-sample spike is the extreme of its column) and enters and leaves the column
+    where that one does. A NaN (a break in the line) keeps the first NaN of its column. A curve
+    of at most ``4 * columns`` samples is returned whole."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n <= 4 * columns:
+        return np.arange(n)
+    values = [x] if y is None else [x, np.asarray(y, dtype=float)]
+    span = x[-1] - x[0]
+    if y is not None and np.isfinite(span) and span > 0 and np.all(np.diff(x) >= 0):
+        values = values[1:]  # a time series: t only says the column
+        column = np.minimum(((x - x[0]) * (columns / span)).astype(np.int64), columns - 1)
+    else:
+        column = np.arange(n) * columns // n
+    starts = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])
+    group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, n]))
+    picked = [starts, np.r_[starts[1:], n] - 1]
+    for v in values:
+        for extreme in (np.fmin.reduceat(v, starts), np.fmax.reduceat(v, starts)):
+            picked.append(_first_in_group(v == extreme[group], group))
+        picked.append(_first_in_group(np.isnan(v), group))
+    return np.unique(np.concatenate(picked))
+
+
+def _first_in_group(mask: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Per group (non-decreasing ids), the first index where ``mask`` holds (none if nowhere)."""
+    hits = np.flatnonzero(mask)
+    if not len(hits):
+        return hits
+    return hits[np.r_[True, group[hits][1:] != group[hits][:-1]]]
+
+
+def _line(ax, x, y, *args, **kwargs):
+    """``ax.plot(x, y, ...)`` of the samples that show at the figure's resolution (its width
+    in pixels: no axes of it has more columns); every sample where each gets a marker."""
+    x, y = np.asarray(x), np.asarray(y)
+    fmt = str(args[0]) if args else ""
+    if "marker" in kwargs or any(c in fmt for c in "os^v<>*+xdDph"):  # a marker a sample
+        return ax.plot(x, y, *args, **kwargs)
+    keep = envelope(x, y, int(np.ceil(ax.figure.get_figwidth() * _DPI)))
+    return ax.plot(x[keep], y[keep], *args, **kwargs)
 
 
 class RunData:
@@ -37,7 +100,7 @@ class RunData:
     def __init__(self, bag_path, label: str | None = None):
         bag = open_bag(bag_path)
         self.bag: Bag = bag
-        cols = bag.columns(list(PLOT_TOPICS))
+        cols = bag.columns(list(PLOT_TOPICS))  # one pass (or the bag's columns already read)
         self.inner, self.ref, self.inter, self.cycle, self.exo = (cols[t] for t in PLOT_TOPICS)
         run = bag.run_info
         self.scenario = str(run.get("scenario") or run.get("scenario_name") or bag.path.name)
@@ -58,13 +121,29 @@ class RunData:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=_DPI)
+    import matplotlib
+
+    with matplotlib.rc_context(_RC):  # the figure is drawn here
+        fig.savefig(path, dpi=_DPI)
     return path
+
+
+def load_matplotlib() -> None:
+    """Import what drawing needs (matplotlib's Figure and its Agg canvas, ~0.3-0.5 s): run_sim
+    does it in a thread while its graph shuts down; drawing does it anyway."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
+
+def _figure(**kwargs) -> Figure:
+    from matplotlib.figure import Figure  # here: importing this module needs no matplotlib
+
+    return Figure(layout="constrained", **kwargs)
 
 
 def _new(rows: int, cols: int, height: float = 3.0,
          width: float = 11.0) -> tuple[Figure, np.ndarray]:
-    fig = Figure(figsize=(width, height * rows), layout="constrained")
+    fig = _figure(figsize=(width, height * rows))
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False))
     return fig, axes
 
@@ -79,14 +158,14 @@ def plot_cycles(run: RunData, path: Path) -> Path | None:
         return None
     fig, ax = _new(2, 1)
     if run.inter:
-        ax[0, 0].plot(_t(run.inter), run.inter["movement_capability"], lw=1.2, label="k_m")
+        _line(ax[0, 0], _t(run.inter), run.inter["movement_capability"], lw=1.2, label="k_m")
     if run.cycle:
         for start in run.cycle["start_time"]:
             ax[0, 0].axvline(start, color="0.7", lw=0.6, ls=":")
         idx = np.arange(len(run.cycle["duration"]))
         ax[1, 0].bar(idx, run.cycle["duration"], color="tab:blue", label="k_d used")
-        ax[1, 0].plot(idx, run.cycle["next_duration"], "o--", color="tab:orange",
-                      label="k_d chosen for the next cycle")
+        _line(ax[1, 0], idx, run.cycle["next_duration"], "o--", color="tab:orange",
+              label="k_d chosen for the next cycle")
         ax[1, 0].set_xticks(idx)
     ax[0, 0].set(xlabel="time [s]", ylabel="k_m [-]", title="movement capability")
     ax[0, 0].legend(loc="best")
@@ -104,18 +183,19 @@ def plot_tracking(run: RunData, path: Path) -> Path | None:
     t = _t(run.inner)
     for j, name in enumerate(JOINTS):
         a = ax[0, j]
-        a.plot(t, run.joint(run.inner, "reference_position", j), lw=1.2, label="θ_r (reference)")
+        _line(a, t, run.joint(run.inner, "reference_position", j), lw=1.2,
+              label="θ_r (reference)")
         pos = run.joint(run.exo, "position", j)
         if pos is not None:
-            a.plot(_t(run.exo), pos, lw=1.0, ls="--", label="θ_e (exoskeleton)")
+            _line(a, _t(run.exo), pos, lw=1.0, ls="--", label="θ_e (exoskeleton)")
         a.set(xlabel="time [s]", ylabel="angle [rad]", title=f"{name}: reference tracking")
         a.legend(loc="best")
         b = ax[1, j]
-        b.plot(t, run.joint(run.inner, "tracking_error", j), lw=1.0, label="e = θ_e − θ_r")
-        b.plot(t, -run.joint(run.inner, "funnel_lower", j), color="k", lw=0.8, ls="--",
-               label="−μ_el (lower funnel)")
-        b.plot(t, run.joint(run.inner, "funnel_upper", j), color="0.4", lw=0.8, ls="-.",
-               label="μ_eu (upper funnel)")
+        _line(b, t, run.joint(run.inner, "tracking_error", j), lw=1.0, label="e = θ_e − θ_r")
+        _line(b, t, -run.joint(run.inner, "funnel_lower", j), color="k", lw=0.8, ls="--",
+              label="−μ_el (lower funnel)")
+        _line(b, t, run.joint(run.inner, "funnel_upper", j), color="0.4", lw=0.8, ls="-.",
+              label="μ_eu (upper funnel)")
         b.axvline(t[0] + run.settling_time, color="tab:red", lw=0.6, ls=":", label="T_d")
         b.set(xlabel="time [s]", ylabel="error [rad]", title=f"{name}: tracking error and funnels")
         b.legend(loc="best", fontsize="small")
@@ -129,9 +209,10 @@ def plot_assist_torque(run: RunData, path: Path) -> Path | None:
     fig, ax = _new(1, 2)
     for j, name in enumerate(JOINTS):
         a = ax[0, j]
-        a.plot(_t(run.ref), run.joint(run.ref, "assist_torque", j), lw=1.2, label="τ_da (desired)")
-        a.plot(_t(run.inter), run.joint(run.inter, "assist_torque", j), lw=1.0, ls="--",
-               label="τ_a (delivered)")
+        _line(a, _t(run.ref), run.joint(run.ref, "assist_torque", j), lw=1.2,
+              label="τ_da (desired)")
+        _line(a, _t(run.inter), run.joint(run.inter, "assist_torque", j), lw=1.0, ls="--",
+              label="τ_a (delivered)")
         a.set(xlabel="time [s]", ylabel="torque [N·m]", title=f"{name}: assistive torque")
         a.legend(loc="best")
     fig.suptitle(run.title("Assistive-torque tracking"))
@@ -141,16 +222,17 @@ def plot_assist_torque(run: RunData, path: Path) -> Path | None:
 def plot_endpoint(run: RunData, path: Path) -> Path | None:
     if not run.ref or not run.inter:
         return None
-    fig = Figure(figsize=(12, 4.5), layout="constrained")
+    fig = _figure(figsize=(12, 4.5))
     ax = fig.subplots(1, 3)
     for i, axis in enumerate("xy"):
-        ax[i].plot(_t(run.ref), run.ref[f"endpoint_desired.{axis}"], lw=1.2, label="P_d (desired)")
-        ax[i].plot(_t(run.inter), run.inter[f"endpoint.{axis}"], lw=1.0, ls="--",
-                   label="P_p (patient)")
+        _line(ax[i], _t(run.ref), run.ref[f"endpoint_desired.{axis}"], lw=1.2,
+              label="P_d (desired)")
+        _line(ax[i], _t(run.inter), run.inter[f"endpoint.{axis}"], lw=1.0, ls="--",
+              label="P_p (patient)")
         ax[i].set(xlabel="time [s]", ylabel=f"{axis} [m]", title=f"endpoint {axis}")
         ax[i].legend(loc="best")
-    ax[2].plot(run.ref["endpoint_desired.x"], run.ref["endpoint_desired.y"], lw=1.2, label="P_d")
-    ax[2].plot(run.inter["endpoint.x"], run.inter["endpoint.y"], lw=1.0, ls="--", label="P_p")
+    _line(ax[2], run.ref["endpoint_desired.x"], run.ref["endpoint_desired.y"], lw=1.2, label="P_d")
+    _line(ax[2], run.inter["endpoint.x"], run.inter["endpoint.y"], lw=1.0, ls="--", label="P_p")
     ax[2].set(xlabel="x [m]", ylabel="y [m]", title="path in the arm plane", aspect="equal")
     ax[2].legend(loc="best")
     fig.suptitle(run.title("Endpoint"))
@@ -164,10 +246,10 @@ def plot_motor_torque(run: RunData, path: Path) -> Path | None:
     for j, name in enumerate(JOINTS):
         a = ax[0, j]
         if run.inner:
-            a.plot(_t(run.inner), run.joint(run.inner, "torque_unsaturated", j), lw=0.8,
-                   color="0.6", label="τ_c (before saturation)")
-        a.plot(_t(run.inter), run.joint(run.inter, "motor_torque", j), lw=1.0,
-               label="τ_m (applied)")
+            _line(a, _t(run.inner), run.joint(run.inner, "torque_unsaturated", j), lw=0.8,
+                  color="0.6", label="τ_c (before saturation)")
+        _line(a, _t(run.inter), run.joint(run.inter, "motor_torque", j), lw=1.0,
+              label="τ_m (applied)")
         for sign in (1, -1):
             a.axhline(sign * run.limits[j], color="tab:red", lw=0.8, ls="--",
                       label="±μ_τ (limit)" if sign > 0 else None)
@@ -182,17 +264,124 @@ _SINGLE = {"a_cycles": plot_cycles, "b_tracking": plot_tracking,
            "e_motor_torque": plot_motor_torque}
 
 
-def write_plots(bag_path, out_dir, kinds: tuple[str, ...] = KINDS) -> list[Path]:
-    """Draw the figures of one bag into ``out_dir``; returns the PNG files written."""
+#: What each figure costs to draw, relative to the others (the share-out between processes).
+_DRAWING_COST = {"a_cycles": 1.0, "b_tracking": 2.2, "c_assist_torque": 1.0, "d_endpoint": 1.6,
+                 "e_motor_torque": 1.0}
+#: Wall seconds a drawing process may take before its figures are drawn here instead.
+_DRAWING_TIMEOUT = 120.0
+
+
+def write_plots(bag_path, out_dir, kinds: tuple[str, ...] = KINDS,
+                jobs: int | None = None) -> list[Path]:
+    """Draw the figures of one bag into ``out_dir``; returns the PNG files written (in
+    ``kinds``' order; a figure whose topics the bag lacks is skipped).
+
+    The columns are read once (:class:`RunData`, one ``Bag.columns`` call). matplotlib spends
+    ~0.3 s of a core on a figure whatever its data, so the figures are shared out among
+    ``jobs`` processes (default: one per core this process may use, at most one per figure):
+    this one and copies of it made by ``fork`` (they share the columns, nothing is copied or
+    read again) that only draw and exit. A copy that fails or hangs has its figures drawn here.
+    With other threads running in this process, all are drawn here: ``fork`` copies the calling
+    thread only, and a lock another thread held would never be released in the copy."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run = RunData(bag_path)
-    written = []
-    for kind in kinds:
-        path = _SINGLE[kind](run, out / f"{kind}.png")
-        if path is not None:
-            written.append(path)
-    return written
+    groups = _share_out(kinds, _drawing_jobs(jobs, len(kinds)))
+    children = [(_fork_drawing(run, out, group), group) for group in groups[1:]]
+    drawn = _draw(run, out, groups[0])
+    for child, group in children:
+        got = _collect(child) if child is not None else None
+        drawn.update(got if got is not None else _draw(run, out, group))
+    return [drawn[k] for k in kinds if drawn.get(k) is not None]
+
+
+def _draw(run: RunData, out: Path, kinds) -> dict[str, Path | None]:
+    return {kind: _SINGLE[kind](run, out / f"{kind}.png") for kind in kinds}
+
+
+def _drawing_jobs(jobs: int | None, figures: int) -> int:
+    import os
+    import threading
+
+    if not hasattr(os, "fork") or threading.active_count() > 1:
+        return 1
+    if jobs is None:
+        jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    return max(1, min(int(jobs), figures))
+
+
+def _share_out(kinds, jobs: int) -> list[list[str]]:
+    """``kinds`` in ``jobs`` groups of about equal drawing cost (the costliest first, each to
+    the least loaded group), each group in ``kinds``' order."""
+    groups: list[list[str]] = [[] for _ in range(jobs)]
+    load = [0.0] * jobs
+    for kind in sorted(kinds, key=lambda k: -_DRAWING_COST.get(k, 1.0)):
+        i = load.index(min(load))
+        groups[i].append(kind)
+        load[i] += _DRAWING_COST.get(kind, 1.0)
+    return [[k for k in kinds if k in g] for g in groups]
+
+
+def _fork_drawing(run: RunData, out: Path, kinds) -> tuple[int, int] | None:
+    """(pid, read end of a pipe) of a forked copy of this process that draws ``kinds``, sends
+    back which files it wrote and exits; None if it could not be started."""
+    import json
+    import os
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
+        stream.flush()
+    try:
+        read, write = os.pipe()
+        pid = os.fork()
+    except OSError:
+        return None
+    if pid == 0:  # the copy: draw, report, leave without running any of the parent's exit code
+        code = 1
+        try:
+            os.close(read)
+            drawn = _draw(run, out, kinds)
+            data = json.dumps({k: None if p is None else str(p) for k, p in drawn.items()})
+            view = memoryview(data.encode())
+            while view:
+                view = view[os.write(write, view):]
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write)
+    return pid, read
+
+
+def _collect(child: tuple[int, int]) -> dict[str, Path | None] | None:
+    """What a drawing copy wrote, once it exited; None if it failed or took too long."""
+    import json
+    import os
+    import select
+    import signal
+    import time
+
+    pid, read = child
+    chunks, deadline = [], time.monotonic() + _DRAWING_TIMEOUT
+    try:
+        while True:
+            ready, _, _ = select.select([read], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:  # hung: kill it
+                os.kill(pid, signal.SIGKILL)
+                break
+            chunk = os.read(read, 65536)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(read)
+        _, status = os.waitpid(pid, 0)
+    if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0):
+        return None
+    try:
+        return {k: None if p is None else Path(p)
+                for k, p in json.loads(b"".join(chunks)).items()}
+    except ValueError:
+        return None
 
 
 # ------------------------------------------------------------------------------ overlays ------
@@ -216,10 +405,11 @@ def overlay_plots(bags: Mapping[str, str | Path], out_dir, kinds: tuple[str, ...
         fig, ax = _new(2, 1)
         for r in runs:
             if r.inter:
-                ax[0, 0].plot(_t(r.inter), r.inter["movement_capability"], lw=1.0, label=r.label)
+                _line(ax[0, 0], _t(r.inter), r.inter["movement_capability"], lw=1.0,
+                      label=r.label)
             if r.cycle:
-                ax[1, 0].plot(np.arange(len(r.cycle["duration"])), r.cycle["duration"], "o-",
-                              label=r.label)
+                _line(ax[1, 0], np.arange(len(r.cycle["duration"])), r.cycle["duration"], "o-",
+                      label=r.label)
         ax[0, 0].set(xlabel="time [s]", ylabel="k_m [-]", title="movement capability")
         ax[1, 0].set(xlabel="cycle index", ylabel="k_d [s]", title="cycle durations")
         for a in ax[:, 0]:
@@ -233,12 +423,12 @@ def overlay_plots(bags: Mapping[str, str | Path], out_dir, kinds: tuple[str, ...
             a = ax[0, j]
             for r in runs:
                 if r.inner:
-                    a.plot(_t(r.inner), r.joint(r.inner, "tracking_error", j), lw=0.9,
-                           label=r.label)
+                    _line(a, _t(r.inner), r.joint(r.inner, "tracking_error", j), lw=0.9,
+                          label=r.label)
             t = _t(first.inner)
-            a.plot(t, -first.joint(first.inner, "funnel_lower", j), "k--", lw=0.7,
-                   label=f"funnels ({first.label})")
-            a.plot(t, first.joint(first.inner, "funnel_upper", j), "k--", lw=0.7)
+            _line(a, t, -first.joint(first.inner, "funnel_lower", j), "k--", lw=0.7,
+                  label=f"funnels ({first.label})")
+            _line(a, t, first.joint(first.inner, "funnel_upper", j), "k--", lw=0.7)
             a.set(xlabel="time [s]", ylabel="error [rad]", title=f"{name}: tracking error")
             a.legend(loc="best", fontsize="small")
         finish(fig, "Tracking error", "b_tracking")
@@ -248,27 +438,27 @@ def overlay_plots(bags: Mapping[str, str | Path], out_dir, kinds: tuple[str, ...
         first = next(r for r in runs if r.ref)
         for j, name in enumerate(JOINTS):
             a = ax[0, j]
-            a.plot(_t(first.ref), first.joint(first.ref, "assist_torque", j), "k", lw=1.2,
-                   label=f"τ_da ({first.label})")
+            _line(a, _t(first.ref), first.joint(first.ref, "assist_torque", j), "k", lw=1.2,
+                  label=f"τ_da ({first.label})")
             for r in runs:
                 if r.inter:
-                    a.plot(_t(r.inter), r.joint(r.inter, "assist_torque", j), lw=0.9, ls="--",
-                           label=f"τ_a {r.label}")
+                    _line(a, _t(r.inter), r.joint(r.inter, "assist_torque", j), lw=0.9, ls="--",
+                          label=f"τ_a {r.label}")
             a.set(xlabel="time [s]", ylabel="torque [N·m]", title=f"{name}: assistive torque")
             a.legend(loc="best", fontsize="small")
         finish(fig, "Assistive-torque tracking", "c_assist_torque")
 
     if "d_endpoint" in kinds and any(r.inter for r in runs):
-        fig = Figure(figsize=(6.5, 6), layout="constrained")
+        fig = _figure(figsize=(6.5, 6))
         a = fig.subplots(1, 1)
         first = next((r for r in runs if r.ref), None)
         if first is not None:
-            a.plot(first.ref["endpoint_desired.x"], first.ref["endpoint_desired.y"], "k", lw=1.4,
-                   label=f"P_d ({first.label})")
+            _line(a, first.ref["endpoint_desired.x"], first.ref["endpoint_desired.y"], "k",
+                  lw=1.4, label=f"P_d ({first.label})")
         for r in runs:
             if r.inter:
-                a.plot(r.inter["endpoint.x"], r.inter["endpoint.y"], lw=0.9, ls="--",
-                       label=f"P_p {r.label}")
+                _line(a, r.inter["endpoint.x"], r.inter["endpoint.y"], lw=0.9, ls="--",
+                      label=f"P_p {r.label}")
         a.set(xlabel="x [m]", ylabel="y [m]", title="endpoint path in the arm plane",
               aspect="equal")
         a.legend(loc="best")
@@ -280,7 +470,8 @@ def overlay_plots(bags: Mapping[str, str | Path], out_dir, kinds: tuple[str, ...
             a = ax[0, j]
             for r in runs:
                 if r.inter:
-                    a.plot(_t(r.inter), r.joint(r.inter, "motor_torque", j), lw=0.9, label=r.label)
+                    _line(a, _t(r.inter), r.joint(r.inter, "motor_torque", j), lw=0.9,
+                          label=r.label)
             limit = runs[0].limits[j]
             a.axhline(limit, color="tab:red", ls="--", lw=0.8, label="±μ_τ")
             a.axhline(-limit, color="tab:red", ls="--", lw=0.8)

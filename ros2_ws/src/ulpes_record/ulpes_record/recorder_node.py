@@ -13,15 +13,26 @@ A thin rclpy adapter around :class:`~ulpes_record.bag_sink.BagSink` (the writing
   publishers offer less (best effort / volatile) is re-created with what they offer;
 * stores the publishers' offered QoS per topic, the scenario YAML (attachment) and the run info
   (metadata record ``ulpes_sim.run``) in the bag;
+* offers what it has written on ``/ulpes/recorder/progress`` (``progress.publish``;
+  ``ulpes_common.recorder_gate``): the lock-step plant runs at most ``topics.RECORD_WINDOW``
+  steps ahead of it, so a recorder that is slow or stopped for a while loses nothing. Hosted
+  with the plant (one process) it offers none: it takes the plant's payloads at their
+  publishers and its writer process gets every one (a stopped writer blocks the shipping, the
+  queue waits in memory), so no history can drop a step and the plant runs unheld;
 * on SIGINT/SIGTERM keeps taking messages until the middleware queues are empty, then closes the
   bag (summary, footer, metadata.yaml) and exits 0. After a SIGKILL all completed chunks remain
-  readable (``bag_reader`` reads files without a summary).
+  readable (``bag_reader`` reads files without a summary);
+* a write that fails (a full disk, a file-size limit) stops the run at once, named:
+  ``disk full after N steps (<file>)`` (its outcome, ``ulpes_common.outcome``), exit status 1;
+  the bag keeps its completed chunks.
 """
 from __future__ import annotations
 
 import collections
 import json
+import os
 import signal
+import socket
 import sys
 import time
 from datetime import datetime
@@ -41,8 +52,16 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from ulpes_common import topics as graph
-from ulpes_common.node_runtime import detach_time_sources, make_executor, read_clock_raw
+from ulpes_common import wire
+from ulpes_common.node_runtime import (
+    detach_time_sources,
+    make_executor,
+    read_clock_raw,
+    request_shutdown,
+)
+from ulpes_common.outcome import EXIT_FAILED, report
 from ulpes_common.paramspec import ParameterError, ParamSpec
+from ulpes_common.recorder_gate import encode_progress
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
 
 from . import __version__
@@ -90,6 +109,11 @@ PARAMETERS = (
     ParamSpec("ready.topic", graph.RECORDER_READY, "std_msgs/msg/Empty publisher created "
               "when the recorder is ready: a node can wait for it before its first step (no "
               "message lost to slow discovery); empty: none", ""),
+    ParamSpec("progress.publish", True, f"offer what has been written on "
+              f"{graph.RECORDER_PROGRESS}: the lock-step plant then runs at most "
+              f"{graph.RECORD_WINDOW} steps ahead of this recorder and no step is lost however "
+              "slow it is (hosted with the plant it offers none: nothing can be lost there); "
+              "false: it never holds the graph and may lose steps"),
     # The live view (run_sim --live) served from here, where every message already arrives:
     # no extra subscriber on the graph's per-step topics (see live_node).
     *live_parameters(),
@@ -109,6 +133,8 @@ _POLL_PERIOD = 0.005   # s (steady) between takes of a standalone recorder's rea
                        # messages a topic at a 1 kHz step, far below RECORDER_DEPTH
 _DRAIN_IDLE = 0.2      # s without a message that means "middleware queues are empty"
 _DRAIN_MAX = 5.0       # s: give up draining after this long (a graph still publishing)
+_PROGRESS_PERIOD = 0.005  # s (steady) between progress and failure checks of a hosted recorder
+                          # (standalone: each poll)
 _INFINITE_NS = 2147483647 * 1_000_000_000  # Fast DDS reports "infinite" as 2^31-1 s + ...
 
 
@@ -143,13 +169,18 @@ def requested_qos(publisher_profiles: list[QoSProfile]) -> QoSProfile:
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
-def _following_clock(put_clock, set_sim_time):
-    """``put_clock`` that also sets the node's sim time to each /clock payload it records
-    (from the value ``put_clock`` read already)."""
+def _following_clock(put_clock, set_sim_time, node, drops: wire.DropCounts):
+    """``put_clock`` that also sets the node's sim time to each /clock payload it records whose
+    value is the run's clock (``bag_sink.RunClock``, what ``put_clock`` returns). A payload that
+    is no Clock is recorded as it came and leaves the clock where it was (counted in ``drops``,
+    logged); so does a Clock of a wild value (an outside publisher's random bytes)."""
+    refuse = wire.raw_callback(node, graph.CLOCK, wire.clock_ns, lambda _ns: None, drops)
 
     def put_and_follow(item: tuple[int, bytes]) -> None:
         ns = put_clock(item)
-        if ns is not None:
+        if ns is None:
+            refuse(item[1])  # counts and logs it if it does not decode
+        else:
             set_sim_time(ns)
 
     return put_and_follow
@@ -214,11 +245,25 @@ class Recorder(Node):
         self._store_run_info(scenario_text)
         self._sink.start()
         self._live = start_live_server(self, p) if p["live.port"] >= 0 else None
+        self.failure: str | None = None  # why the recording stopped (a failed write)
+        self.exit_code = 0
+        self.on_stop = None  # standalone: ends main()'s spin (a failure)
+        # What has been written, for the lock-step plant's gate (ulpes_common.recorder_gate);
+        # first "nothing yet", so that a plant that matches us holds at the window at most. Not
+        # for a plant hosted with us: its payloads reach the bag without a history to outrun.
+        self._progress = None
+        self._progress_sent = "never"
+        self._progress_id = f"{socket.gethostname()}/{os.getpid()}{self.get_fully_qualified_name()}"
+        if p["progress.publish"] and not set(graph.GATED_TOPICS) <= graph.local_delivery_topics():
+            from std_msgs.msg import Header
+            self._progress = graph.create_table_publisher(self, Header, graph.RECORDER_PROGRESS)
+            self._report_progress()
 
         # Standalone and on sim time, the node's clock follows the /clock it records: rclpy's
         # TimeSource would add a second, typed /clock reader (one more delivery from the plant's
         # process and a message conversion, every step). Hosted, the host shares its one source.
         self._set_sim_time = None
+        self.undecodable = wire.DropCounts()  # /clock payloads that set no clock
         # Standalone, the readers are taken on a timer, not per message (PolledRawReader).
         self._polled: list = []
         self._poll_timer = (self.create_timer(_POLL_PERIOD, self._poll,
@@ -231,7 +276,8 @@ class Recorder(Node):
                 read_clock_raw(self)
         self._recordings: dict[str, _Recording] = {}
         self._pending: dict[str, None] = {}  # listed without a type: wait for the graph
-        self._ignored: set[str] = set()
+        # Recorders' progress is plumbing between them and the plant, not the run.
+        self._ignored: set[str] = {graph.RECORDER_PROGRESS}
         for name, type_name in wanted:
             if type_name is None:
                 self._pending[name] = None
@@ -252,6 +298,10 @@ class Recorder(Node):
         if p["ready.topic"]:
             self._ready_timer = self.create_timer(_READY_PERIOD, self._check_ready,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Standalone, each poll reports; hosted, a timer of its own (the writing side's
+        # progress and failure arrive on other threads).
+        self._progress_timer = (None if standalone else self.create_timer(
+            _PROGRESS_PERIOD, self._report_progress, clock=Clock(clock_type=ClockType.STEADY_TIME)))
         discovery = (f"every {p['record.discovery_period']:g} s" if self._discover_all
                      else "off")
         self.get_logger().info(
@@ -306,7 +356,9 @@ class Recorder(Node):
         """The callback that records one payload of ``rec``'s topic."""
         put = self._sink.put_clock if rec.type_name == CLOCK_TYPE else self._sink.put
         if rec.type_name == CLOCK_TYPE and rec.topic == graph.CLOCK and self._set_sim_time:
-            put = _following_clock(put, self._set_sim_time)
+            put = _following_clock(put, self._set_sim_time, self, self.undecodable)
+        if rec.topic == graph.CLOCK and self._poll_timer is None and self._progress is not None:
+            put = self._reporting(put)
 
         def on_message(data: bytes, rec=rec, put=put, live=rec.live) -> None:
             if rec.key is None:
@@ -358,6 +410,51 @@ class Recorder(Node):
     def _poll(self) -> None:
         for reader in self._polled:
             reader.take_all()
+        self._report_progress()
+
+    # --- progress and failure ----------------------------------------------------------------
+    def _reporting(self, put):
+        """Hosted without the plant (it runs in another process): ``put`` of /clock that also
+        offers new progress, once per step on the executor's thread (with the graph's drains
+        running back to back a timer alone came ~10 times a second, and the plant would wait
+        at the window)."""
+        sink = self._sink
+
+        def put_and_report(item) -> None:
+            put(item)
+            if sink.confirmed_ns != self._progress_sent:
+                self._report_progress()
+
+        return put_and_report
+
+    def _report_progress(self) -> None:
+        """Offer what the writing side confirmed, when it advanced; stop on a failed write."""
+        sink = self._sink
+        if sink.failure is not None:
+            self._fail_recording(sink.failure)
+            return
+        confirmed = sink.confirmed_ns
+        if confirmed != self._progress_sent and self._progress is not None:
+            self._progress_sent = confirmed
+            self._progress.publish(encode_progress(self._progress_id, confirmed))
+
+    def _fail_recording(self, reason: str) -> None:
+        """The bag cannot be written on: stop the run now, naming why (its outcome)."""
+        if self.failure is not None:
+            return
+        self.failure = reason
+        self.exit_code = EXIT_FAILED
+        self.get_logger().error(f"recording stopped: {reason}; stopping the run (the bag keeps "
+                                "its completed chunks)")
+        report(self.get_name(), EXIT_FAILED, reason)
+        if self._poll_timer is not None:
+            self._poll_timer.cancel()
+        if self._progress_timer is not None:
+            self._progress_timer.cancel()
+        if self.on_stop is not None:  # standalone: main() ends its spin
+            self.on_stop()
+        else:  # hosted: the host ends the run
+            request_shutdown(self, EXIT_FAILED)
 
     def _external_publishers(self, rec: _Recording) -> int:
         """Publishers of a tapped topic outside this process (a user's client, another graph)."""
@@ -366,7 +463,10 @@ class Recorder(Node):
     def _register(self, rec: _Recording) -> None:
         """First message of a topic: write its channel with the publishers' offered QoS."""
         offered = [offered_qos(i.qos_profile) for i in self.get_publishers_info_by_topic(rec.topic)]
-        rec.key = self._sink.register(rec.topic, rec.type_name, rec.definition, offered)
+        # Gated only while a plant waits for our progress: else the writer has nothing to answer.
+        rec.key = self._sink.register(rec.topic, rec.type_name, rec.definition, offered,
+                                      gated=self._progress is not None
+                                      and rec.topic in graph.GATED_TOPICS)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -460,7 +560,7 @@ class Recorder(Node):
 
     def finish(self) -> int:
         """Close the bag; log and return the number of messages written."""
-        if self.context.ok():
+        if self.context.ok() and self.failure is None:
             try:
                 self._poll()  # what arrived since the last poll
             except Exception as exc:  # a reader already gone: close the bag all the same
@@ -476,9 +576,19 @@ class Recorder(Node):
             "max_queue_backlog": self._sink.max_backlog,
             "real_time_factor": "" if rtf is None else f"{rtf:.6g}",
             "clock_span": json.dumps(self._sink.clock_span),
+            "undecodable_clock": json.dumps(self.undecodable.by_reason),
             "finished_at": datetime.now().astimezone().isoformat(timespec="seconds")}}
-        counts = self._sink.close(final)
         log = self.get_logger()
+        try:
+            counts = self._sink.close(final)
+        except RuntimeError as exc:
+            if self.failure is None and self._sink.failure is None:
+                raise
+            log.error(f"bag {self._bag.folder} not closed ({exc}): it holds its completed "
+                      "chunks (scripts/inspect_bag.py repair makes a complete copy)")
+            return 0
+        if self._progress is not None and self.context.ok():  # we hold the plant no longer
+            self._progress.publish(encode_progress(self._progress_id, None, done=True))
         total = sum(counts.values())
         log.info(f"wrote {total} messages on {len(counts)} topics to {self._bag.folder}"
                  + (f" (real-time factor {rtf:.3g})" if rtf else ""))
@@ -517,16 +627,19 @@ def main(args=None) -> None:
     code = 0
     try:
         node = Recorder(standalone=True)
+        node.on_stop = lambda: stop.done() or stop.set_result("failed")
         executor = make_executor("events")
         executor.add_node(node)
         try:
             while not stop.done():  # (rclpy 7.1.6's EventsExecutor never returns without a timeout)
                 executor.spin_until_future_complete(stop, timeout_sec=1.0)
-            _spin_until_quiet(executor, node)
+            if node.failure is None:
+                _spin_until_quiet(executor, node)
         except KeyboardInterrupt:
             pass
         finally:
             node.finish()  # also when a callback raised: the bag is closed either way
+        code = node.exit_code
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 1
     finally:

@@ -1,5 +1,12 @@
-"""The floor under the plant model: what its physics-engine calls cost alone (a benchmark helper
-of ``scripts/bench_plant.py`` and ``bench_graph.py``'s per-step budget; timings, never a test)."""
+"""The floor under the plant model: what its physics-engine calls cost alone and inside the running
+model (a helper of ``python3 scripts/bench.py plant`` and of ``bench.py graph``'s per-step budget,
+``ulpes_bench``; timings, never a test).
+
+It stays beside the plant, not in ``ulpes_bench``, because it needs the plant's internals: it
+replays ``Plant.apply_and_step``'s own pybullet calls on the plant's body with its private joint
+indices and substep count (``plant._joints``, ``plant._substeps``), and ``timed_physics`` swaps
+this package's ``plant_model.p`` for a timed proxy. Kept here, a change of the plant step and of
+its floor are one change (``test/test_bench_physics.py`` checks the proxy changes nothing)."""
 from __future__ import annotations
 
 import contextlib

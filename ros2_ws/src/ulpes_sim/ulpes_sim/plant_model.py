@@ -45,7 +45,6 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-import pybullet as p
 
 from ulpes_common.kinematics import fk_xy, ik_angles
 from ulpes_common.paramspec import ParameterError, ParamSpec, require, validate
@@ -54,6 +53,19 @@ from . import arm_model
 from .arm_model import ArmParams
 from .patient import CASE1_CAPABILITY_TIMES, CASE1_CAPABILITY_VALUES, CapabilitySchedule, Tremor
 from .urdf import arms_urdf, temporary_urdf
+
+#: pybullet, imported when the first :class:`Plant` is made (:func:`_load_pybullet`): checking
+#: the plant's parameters (run_sim does it before it starts anything) needs none of it.
+p = None
+
+
+def _load_pybullet() -> None:
+    global p
+    if p is None:
+        import pybullet
+
+        p = pybullet
+
 
 _PI = math.pi
 # NamedTuple(...) runs a Python-level __new__; tuple.__new__(cls, values) builds the same object.
@@ -398,6 +410,7 @@ class Plant:
         self._closed = False
         self._speed_limit = cfg.params["physics.max_joint_speed"]
 
+        _load_pybullet()
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         if self.client < 0:
             self._closed = True

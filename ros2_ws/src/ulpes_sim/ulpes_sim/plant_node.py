@@ -8,7 +8,17 @@ It owns time. Lock-step mode (default), step k:
 A command missing after ``command.timeout`` wall seconds is a deadline miss: the safe command
 (zero motor torque) is applied, the miss counted and logged. A bad command (NaN/Inf, wrong size)
 for the pending step is rejected, counted, and the safe command used; one whose stamp answers no
-pending step is rejected and counted.
+pending step is rejected and counted. Bytes that do not decode as a JointTorqueCommand (or an
+AssistReference) answer nothing: they are dropped and counted per reason (``undecodable.*`` on
+/diagnostics, ``ulpes_common.wire``), and the pending step keeps waiting for a valid answer.
+
+Lossless recording (lock-step): the state of step k is published only once every recorder of
+the run has written step k − ``topics.RECORD_WINDOW`` (its progress on
+``/ulpes/recorder/progress``, ``ulpes_common.recorder_gate``); meanwhile the step is *held*
+(counters ``recorder_holds``, ``longest_recorder_hold``), no deadline runs. At the end the plant
+waits until its recorders have written its last step before its writers go. A recorder hosted
+in the plant's process offers no progress and holds nothing: it takes the payloads at their
+publishers, so no writer history lies between them.
 
 Real-time mode steps on a wall-clock timer (step k due at t_start + k·Δ wall) with the latest
 command and reference, however old, instead of waiting. What that costs is counted, in the log's
@@ -37,12 +47,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from ulpes_common import cdr_messages, topics, wire
 from ulpes_common.lockstep import CachedCount, CommandDelay
 from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, request_shutdown
 from ulpes_common.outcome import EXIT_DEADLINE, EXIT_DIVERGED, EXIT_FAILED, report
 from ulpes_common.paramspec import ParamSpec
+from ulpes_common.recorder_gate import RecorderGate, decode_progress
 from ulpes_common.ros_params import declare_parameters, refuse_undeclared
 from ulpes_msgs.msg import AssistReference, Interaction, JointTorqueCommand
 from ulpes_sim.plant_model import PLANT_PARAMS, InvalidCommand, Plant, PlantDiverged
@@ -122,12 +134,18 @@ class PlantNode(Node):
         self._pub_interaction = pub(self, Interaction, topics.INTERACTION)
         self._pub_diag = pub(self, DiagnosticArray, topics.DIAGNOSTICS)
         # Raw subscriptions: the fields used are read from the wire bytes (ulpes_common.wire);
-        # bytes that are no JointTorqueCommand count as a rejected command.
-        self._sub_command = sub(self, JointTorqueCommand, topics.TORQUE_COMMAND,
-                                self._on_command_bytes, sub_qos, raw=True)
+        # bytes that do not decode are dropped and counted, never taken for an answer.
+        self.undecodable = wire.DropCounts()
+        self._sub_command = sub(self, JointTorqueCommand, topics.TORQUE_COMMAND, wire.raw_callback(
+            self, topics.TORQUE_COMMAND, wire.torque_command, self._on_command, self.undecodable),
+            sub_qos, raw=True)
         self._sub_reference = sub(self, AssistReference, topics.ASSIST_REFERENCE, wire.raw_callback(
-            self, topics.ASSIST_REFERENCE, wire.assist_reference, self._on_reference), sub_qos,
-            raw=True)
+            self, topics.ASSIST_REFERENCE, wire.assist_reference, self._on_reference,
+            self.undecodable), sub_qos, raw=True)
+        # The recorders' progress (what they wrote): in lock-step, the gate on our publishing.
+        # Over DDS also in one process: the recorders it counts are the ones in other processes.
+        self._sub_progress = sub(self, Header, topics.RECORDER_PROGRESS, self._on_progress_bytes,
+                                 topics.subscription_qos(depth=10), raw=True, local=False)
         # Start-up: our readers must have matched the named topics' writers, and our step-0
         # writers every reader of the graph (volatile readers get nothing sent before that).
         self._own_readers = {topics.TORQUE_COMMAND: self._sub_command,
@@ -150,8 +168,15 @@ class PlantNode(Node):
         self._finished = False
         self.counters = {"steps": 0, "deadline_misses": 0, "rejected_commands": 0}
         self._end_reason = (0, "duration reached")
+        self._gate = None
+        self._held = None    # (record, reference) of the step whose state waits for a recorder
+        self._held_since = 0.0
+        self._ending = None  # (code) of a finished run waiting for its recorders' last step
         if self._mode == "lockstep":  # waits for a command longer than command.stall_after
-            self.counters.update(stalls=0, longest_wait=0.0)
+            self.counters.update(stalls=0, longest_wait=0.0, recorder_holds=0,
+                                 longest_recorder_hold=0.0)
+            self._gate = RecorderGate(topics.RECORD_WINDOW, self._dt_ns,
+                                      self._sub_progress.get_publisher_count)
         if self._mode == "realtime":
             self.counters.update(late_steps=0, stale_command_steps=0, no_command_steps=0,
                                  command_age_max=0, command_age_mean=0.0)
@@ -237,9 +262,59 @@ class PlantNode(Node):
             self._publish_diagnostics()
         if self._end_step is not None and self._step >= self._end_step:
             self._finish(*self._end_reason)
+        elif self._gate is not None and self._step > self._gate.limit \
+                and not self._gate.allows(self._step):
+            self._hold(rec, ref)
         else:
             self._publish_state()
             self._vis.after_step(self._step, rec, ref)  # after the state: off the critical path
+
+    # ----- the recorders' gate (lock-step) ----------------------------------------------------
+    def _hold(self, rec, ref) -> None:
+        """A recorder is more than the window behind: the state of this step waits for it."""
+        self._held = (rec, ref)
+        self._held_since = time.monotonic()
+        self._deadline = math.inf  # nothing is asked of the controllers meanwhile
+        self.counters["recorder_holds"] += 1
+        behind = min(self._gate.confirmed().values(), default=-1)
+        self.get_logger().info(
+            f"holding step {self._step}: a recorder has written only through step {behind} "
+            f"(window {self._gate.window} steps); the state goes out when it catches up",
+            throttle_duration_sec=1.0)
+
+    def _release(self) -> None:
+        """Publish a held step's state once every recorder is within the window again."""
+        if self._held is None or self._finished or not self._gate.allows(self._step):
+            return
+        rec, ref = self._held
+        self._held = None
+        waited = time.monotonic() - self._held_since
+        c = self.counters
+        c["longest_recorder_hold"] = max(c["longest_recorder_hold"], round(waited, 3))
+        if waited > self._stall_after:
+            self.get_logger().info(f"step {self._step} released after {waited:.3f} s",
+                                   throttle_duration_sec=1.0)
+        self._publish_state()
+        self._vis.after_step(self._step, rec, ref)
+
+    def _recorded(self) -> bool:
+        """Whether every recorder has written the last step this plant integrated."""
+        gate = self._gate
+        return gate is None or gate.refresh() - gate.window >= self._step - 1
+
+    def _on_progress_bytes(self, data: bytes) -> None:
+        progress = decode_progress(data)
+        if progress is None or self._gate is None:  # not a progress payload: dropped
+            return
+        self._gate.on_progress(progress)
+        if self._held is not None:
+            self._release()
+        elif self._ending is not None and self._recorded():
+            self._end_now()
+
+    def _end_now(self) -> None:
+        code, self._ending = self._ending, None
+        request_shutdown(self, code)
 
     def _finish(self, code: int = 0, reason: str = "duration reached") -> None:
         if self._finished:
@@ -257,23 +332,20 @@ class PlantNode(Node):
         self.get_logger().info(
             f"run finished ({reason}): {self._step} steps = {sim:.3f} s sim in {wall:.1f} s wall "
             f"(real-time factor {sim / wall if wall > 0 else 0:.2f}); " + ", ".join(
-                f"{k} = {v}" for k, v in self.counters.items() if k != "steps"))
-        request_shutdown(self, code)
+                f"{k} = {v}" for k, v in self.counters.items() if k != "steps")
+            + (f", undecodable payloads = {self.undecodable.summary()}"
+               if self.undecodable.total else ""))
+        # The recorders' own "written" for the last step, not a fixed wait for acknowledgements:
+        # however late a recorder is, the end waits for it (while it is there).
+        self._ending = code
+        if self._recorded():
+            self._end_now()
 
     # ----- inputs ---------------------------------------------------------------------------
     def _reject(self, why: str) -> None:
         self.counters["rejected_commands"] += 1
         self.get_logger().error(f"rejected torque command ({why}); safe command used",
                                 throttle_duration_sec=1.0)
-
-    def _on_command_bytes(self, data: bytes) -> None:
-        try:
-            msg = wire.torque_command(data)
-        except wire.WireError as exc:
-            if self._running:
-                self._reject(f"not a JointTorqueCommand: {exc}")
-            return
-        self._on_command(msg)
 
     def _on_command(self, msg: wire.TorqueCommandView) -> None:
         if not self._running:
@@ -341,8 +413,15 @@ class PlantNode(Node):
 
     # ----- timers ---------------------------------------------------------------------------
     def _on_watchdog(self) -> None:
+        if self._ending is not None and self._recorded():  # a recorder gone meanwhile
+            self._end_now()
+        if self._held is not None:
+            self._release()  # a recorder that went away holds nothing
+            return
         if self._finished:
             return
+        if self._gate is not None:  # a recorder that joined (or was discovered) since
+            self._gate.refresh()
         if not self._running:
             missing = self._startup_missing()
             if not missing:
@@ -425,10 +504,12 @@ class PlantNode(Node):
         status = DiagnosticStatus(name="ulpes_sim: plant", hardware_id="pybullet")
         c = self.counters
         misses = c["deadline_misses"] + c["rejected_commands"] + c.get("late_steps", 0) \
-            + c.get("stale_command_steps", 0) + c.get("no_command_steps", 0)
+            + c.get("stale_command_steps", 0) + c.get("no_command_steps", 0) \
+            + self.undecodable.total
         status.level = DiagnosticStatus.OK if misses == 0 else DiagnosticStatus.WARN
         status.message = "lock-step" if self._mode == "lockstep" else "real-time"
         values = dict(self.counters)
+        values.update(self.undecodable.diagnostic_values())
         sat = self.plant.saturation_counts
         values["saturation_shoulder"], values["saturation_elbow"] = int(sat[0]), int(sat[1])
         values["sim_time"] = f"{self._step * self.plant.dt:.3f}"

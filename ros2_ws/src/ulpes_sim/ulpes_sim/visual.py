@@ -23,6 +23,8 @@ from collections import deque
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from ulpes_common.cdr_messages import TFMessageEncoder
+
 # Marker bytes live in ulpes_common (the outer loop draws the path with them too).
 from ulpes_common.markers import (  # noqa: F401
     CYLINDER,
@@ -232,3 +234,96 @@ def along_link_quaternion(angle: float) -> tuple[float, float, float, float]:
     CYLINDER's axis is its z): a quarter turn about y, then ``angle`` about z."""
     h = math.sqrt(0.5)
     return _qmul(yaw_quaternion(angle), (0.0, h, 0.0, h))
+
+
+# ----- what the plant's visualisation publishes --------------------------------------------------
+class VisualFrames:
+    """The bytes of the plant's display topics for one plant model (``ulpes_sim.plant_model``):
+    the robot description and the fixed frames at start, then every ``every`` steps the link
+    frames (/tf) and the markers (straps coloured by |τ_s|, the desired endpoint, a status text,
+    the endpoint trail). The plant node's :class:`~ulpes_sim.visualization.PlantVisualization`
+    publishes them; the direct engine (``ulpes_bringup.direct``) records the same bytes.
+
+    ``rate`` and ``trail_duration``: the plant's ``visualization.rate`` (0: nothing at all,
+    ``every`` None) and ``visualization.trail_duration``."""
+
+    def __init__(self, plant, rate: float, trail_duration: float):
+        self.every = decimation(rate, plant.dt)
+        self._plant = plant
+        if self.every is None:
+            return
+        self._exo_l = plant.exo_arm.lengths
+        self._pat_l = plant.patient_arm.lengths
+        self._limits = plant.config.torque_limit
+        self._dt_ns = int(round(plant.dt * 1e9))
+        n_trail = int(round(trail_duration / (self.every * plant.dt)))
+        self._trail = Trail(n_trail) if n_trail >= 2 else None
+        # /tf as exact CDR bytes (rclpy's conversion of the 4 transforms cost more than the rest
+        # of a visual frame's /tf); the frames are fixed, the angles change.
+        frames = (arm_transforms("exo", (0.0, 0.0), self._exo_l[0])
+                  + arm_transforms("patient", (0.0, 0.0), self._pat_l[0]))
+        self._tf_encoder = TFMessageEncoder([(t.parent, t.child) for t in frames])
+        self._cuffs = [MarkerSpec("straps", i, CYLINDER, (0.075, 0.075, 0.03)) for i in (0, 1)]
+        self._links = MarkerSpec("straps", 2, LINE_LIST, (0.006, 0.0, 0.0))
+        self._desired = MarkerSpec("desired_endpoint", 0, SPHERE, (0.03, 0.03, 0.03),
+                                   (0.1, 0.75, 0.2, 0.9))
+        self._text = MarkerSpec("status", 0, TEXT_VIEW_FACING, (0.0, 0.0, 0.035))
+        self._text.position = (-0.1, 0.45, 0.0)
+        self._markers = self._cuffs + [self._links, self._desired, self._text]
+        if self._trail is not None:
+            self._trail_marker = MarkerSpec("trail", 0, LINE_STRIP, (0.005, 0.0, 0.0),
+                                            PATIENT_RGBA[:3] + (0.8,))
+            self._markers.append(self._trail_marker)
+
+    def description(self) -> str:
+        """``/robot_description``: the URDF of both arms."""
+        return robot_description(self._exo_l, self._pat_l)
+
+    def static_frames(self) -> list[Transform]:
+        """``/tf_static``: world → bases, forearms → endpoints."""
+        return static_transforms(self._exo_l, self._pat_l)
+
+    def frame(self, step: int, record, reference) -> tuple[bytes, bytes] | None:
+        """(/tf, markers) once the state of ``step`` is the plant's, every ``every`` steps (None
+        in between): ``record`` = the StepRecord of the step before, whose strap torque acted
+        over [t_{k−1}, t_k]; ``reference`` = the AssistReference applied then (a wire view), or
+        None."""
+        if self.every is None or step % self.every:
+            return None
+        m = self._plant.measure()
+        stamp_ns = step * self._dt_ns
+        qe, qp = m.true_exo_position, m.true_patient_position
+        moving = (arm_transforms("exo", qe, self._exo_l[0])
+                  + arm_transforms("patient", qp, self._pat_l[0]))
+        tf = self._tf_encoder.encode(stamp_ns, [(t.translation, t.rotation) for t in moving])
+        return tf, self._marker_bytes(stamp_ns, qe, qp, record, reference)
+
+    def _marker_bytes(self, stamp_ns, qe, qp, record, reference) -> bytes:
+        exo_cuffs = strap_points(qe, self._exo_l)
+        pat_cuffs = strap_points(qp, self._pat_l)
+        tau = record.assist_torque if record is not None else (0.0, 0.0)
+        angles = (qp[0], qp[0] + qp[1])
+        link_pts, link_colours = [], []
+        for i, cuff in enumerate(self._cuffs):
+            rgba = torque_colour(tau[i], self._limits[i])
+            (ex, ey), (px, py) = exo_cuffs[i], pat_cuffs[i]
+            cuff.color = rgba
+            cuff.position = (0.5 * (ex + px), 0.5 * (ey + py), 0.0)
+            cuff.orientation = along_link_quaternion(angles[i])
+            link_pts += [(ex, ey, 0.0), (px, py, 0.0)]
+            link_colours += [rgba, rgba]
+        self._links.points, self._links.colors = link_pts, link_colours
+        if reference is not None:
+            d = reference.endpoint_desired
+            self._desired.position = (d.x, d.y, 0.0)
+            k_d = f"   k_d = {reference.cycle_duration:.2f} s   cycle {reference.cycle}"
+        else:
+            k_d = ""
+        km = f"   k_m = {record.movement_capability:.2f}" if record is not None else ""
+        self._text.text = f"t = {stamp_ns * 1e-9:.2f} s{k_d}{km}"
+        if self._trail is not None:
+            x, y = link_points(qp, self._pat_l)[2]
+            self._trail.add(x, y)
+            self._trail_marker.points = [(px, py, 0.0) for px, py in self._trail.points]
+        # Wire bytes: rclpy's conversion of this MarkerArray costs ~130 µs, these ~20 µs.
+        return encode_marker_array(self._markers, stamp_ns)

@@ -55,6 +55,25 @@ def test_a_run_folder_reads_as_a_run(tmp_path):
     assert refused.status == "refused" and refused.summary == {} and refused.params == {}
 
 
+def test_assert_ok_fails_on_an_incomplete_recording_naming_what_is_missing(tmp_path):
+    from ulpes_testing import assert_ok
+
+    gaps = ["/clock: 2345 of 10000 steps", "/ulpes/plant/interaction: 2344 of 10000 steps"]
+    folder = _folder(tmp_path, METRICS, PARAMS, status="incomplete: " + "; ".join(gaps))
+    summary = json.loads((folder / "summary.json").read_text())
+    summary.update(recording_gaps=gaps, recorder_lost="exited: killed by signal SIGKILL")
+    (folder / "summary.json").write_text(json.dumps(summary))
+    run = Run.from_folder(folder)
+    assert run.exit_code == 5 and not run.ok  # run_sim's status of its own
+    with pytest.raises(AssertionError) as info:
+        assert_ok(run)
+    text = str(info.value)
+    assert "status 'incomplete: /clock: 2345 of 10000 steps;" in text and "exit status 5" in text
+    assert "the recording is incomplete: " + "; ".join(gaps) in text
+    assert "killed by signal SIGKILL" in text
+    assert "recording 16 topics" in text  # the recorder's last lines
+
+
 def test_the_one_process_log_is_split_by_node():
     parts = split_tagged_log(GRAPH_LOG)
     assert set(parts) == {"recorder", "plant", "graph"}

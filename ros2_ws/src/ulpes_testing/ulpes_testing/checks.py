@@ -26,13 +26,22 @@ def _fmt(v: Any) -> str:
 
 
 def assert_ok(run: Run) -> None:
-    """The run ended ``ok`` (its duration reached, nothing failed, not diverged)."""
+    """The run ended ``ok`` (its duration reached, nothing failed, not diverged, every step of
+    the plant's per-step topics in the bag)."""
     if run.ok:
         return
     lines = [f"the run ended with status {run.status!r} (exit status {run.exit_code}); "
              f"run folder {run.folder}"]
     if run.summary.get("diverged"):
         lines.append(f"divergence: {run.summary['diverged']}")
+    gaps = run.summary.get("recording_gaps")
+    if gaps:
+        lost = run.summary.get("recorder_lost")
+        lines.append("the recording is incomplete: " + "; ".join(gaps)
+                     + (f" (the recorder {lost})" if lost else ""))
+        log = run.log("recorder")
+        if log:
+            lines.append("last lines of the log of recorder:\n    " + _tail(log))
     if run.status.startswith("failed: "):
         node = run.status.split(":")[1].strip()
         log = run.log(node)

@@ -208,11 +208,14 @@ def _as_sets(sets) -> list[str]:
 
 def run_sim_argv(repo: Path, out: Path, *, scenario=None, law=None, duration=None, seed=None,
                  params_files=(), sets=(), composition=None, record=True, plots=False,
-                 quiet=True, args=()) -> list[str]:
-    """The run_sim command line of a test's run."""
+                 quiet=True, args=(), engine: str = "graph") -> list[str]:
+    """The run_sim command line of a test's run (``engine="direct"``: the same options to the
+    direct engine, ``python -m ulpes_bringup.direct``)."""
     import sys
 
-    argv = [sys.executable, str(repo / "scripts" / "run_sim.py"), "--out", str(out)]
+    program = (["-m", "ulpes_bringup.direct"] if engine == "direct"
+               else [str(repo / "scripts" / "run_sim.py")])
+    argv = [sys.executable, *program, "--out", str(out)]
     if quiet:
         argv.append("--quiet")
     if not plots:
@@ -386,7 +389,7 @@ class RunFactory:
 
     def start(self, scenario=None, law=None, duration=None, seed=None, params=(), sets=(),
               composition=None, *, record=True, plots=False, out=None, cwd=None, timeout=None,
-              args=(), env=None, prefix=()) -> RunningRun:
+              args=(), env=None, prefix=(), engine: str = "graph") -> RunningRun:
         """Start run_sim and return at once (see :class:`RunningRun`). The arguments are those
         of :meth:`__call__`, and ``prefix``: what run_sim's command line is run under, e.g.
         ``hosts["a"].command([])`` (inside a network namespace, ``ulpes_hosts``)."""
@@ -399,7 +402,7 @@ class RunFactory:
                             seed=seed, params_files=write_params_files(params, self.base,
                                                                      folder.name),
                             sets=sets, composition=composition, record=record, plots=plots,
-                            args=args)
+                            args=args, engine=engine)
         base_env = dict(os.environ if env is None else env)
         base_env.setdefault("MPLBACKEND", "Agg")
         running = RunningRun([*prefix, *argv], folder, self.base, base_env, cwd=cwd,
@@ -409,7 +412,7 @@ class RunFactory:
 
     def __call__(self, scenario=None, law=None, duration=None, seed=None, params=(), sets=(),
                  composition=None, *, record=True, plots=False, out=None, cwd=None,
-                 timeout=None, args=(), env=None) -> Run:
+                 timeout=None, args=(), env=None, engine: str = "graph") -> Run:
         """Run the graph to its end and return the :class:`Run`.
 
         ``scenario``: a shipped name or a parameter file (run_sim's default: case1); ``law``,
@@ -421,10 +424,12 @@ class RunFactory:
         (default: a new folder under the session's temporary directory, named after the test);
         ``cwd``: run_sim's working directory; ``timeout``: wall seconds (default 10 × duration +
         120); ``args``: further run_sim arguments; ``env``: its environment (default: this
-        process's). run_sim reserves its own ROS domain host-wide (``Run.domain``)."""
+        process's). run_sim reserves its own ROS domain host-wide (``Run.domain``).
+        ``engine="direct"``: the run by the direct engine (``ulpes_bringup.direct``: the same
+        models, bag and metrics in one process without the middleware; no ROS domain)."""
         running = self.start(scenario, law, duration, seed, params, sets, composition,
                              record=record, plots=plots, out=out, cwd=cwd, timeout=timeout,
-                             args=args, env=env)
+                             args=args, env=env, engine=engine)
         try:
             return running.result()
         finally:

@@ -1,0 +1,74 @@
+"""The studies' --engine: a direct run through the one runner (in this process: run folder, bag,
+summary, our record of it), the engine outside the reuse key, and which engine may reuse whose
+run folder (no ROS graph is started)."""
+import argparse
+import dataclasses
+import json
+
+import pytest
+
+from ulpes_experiments import engine
+from ulpes_experiments.runner import TAG, RunSpec, reusable, run_graph
+from ulpes_experiments.variants import load_scenario
+
+
+@pytest.fixture
+def spec(scenarios_dir):
+    return RunSpec(load_scenario("case1", scenarios_dir), "uptac", 0.2, 3, {}, None, "case1",
+                   engine="direct")
+
+
+def test_the_engine_is_not_part_of_the_reuse_key(spec):
+    assert dataclasses.replace(spec, engine="graph").key() == spec.key()
+    assert "engine" not in spec.key_fields()
+
+
+def test_a_direct_run_through_the_runner(spec, tmp_path, scenarios_dir):
+    repo = scenarios_dir.parent
+    summary = run_graph(spec, tmp_path / "run", repo)
+    exp = summary[TAG]
+    assert (exp["status"], exp["engine"], exp["attempts"]) == ("ok", "direct", 1), \
+        (tmp_path / "run" / "run_sim.out").read_text()
+    assert exp["recording_complete"] and exp["key"] == spec.key()
+    assert summary["metrics"]["inner_loop_steps"] == 201
+    assert (tmp_path / "run" / "bag" / "metadata.yaml").is_file()
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())[TAG]["engine"] == "direct"
+    # a direct run reuses it; the graph never reuses a direct run (it is what the direct
+    # engine is checked against)
+    assert reusable(tmp_path / "run", spec.key(), "direct") is not None
+    assert reusable(tmp_path / "run", spec.key(), "graph") is None
+    again = run_graph(spec, tmp_path / "run", repo, reuse=True)
+    assert again[TAG]["reused"] is True
+
+
+def test_a_graph_run_may_be_reused_by_a_direct_one(spec, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({TAG: {
+        "key": spec.key(), "status": "ok", "recording_complete": True}}))  # before --engine
+    assert reusable(run, spec.key(), "direct") is not None
+    assert reusable(run, spec.key(), "graph") is not None
+
+
+def test_a_refused_direct_run_is_a_failed_result(spec, tmp_path, scenarios_dir):
+    realtime = dataclasses.replace(spec, overrides={"plant": {"mode": "realtime"}})
+    summary = run_graph(realtime, tmp_path / "run", scenarios_dir.parent)
+    assert summary[TAG]["status"] == "failed"
+    assert "plant.mode is realtime" in summary[TAG]["reason"]
+
+
+def test_engine_option_and_what_it_does_to_the_jobs(spec, tmp_path):
+    ap = argparse.ArgumentParser()
+    engine.add_arguments(ap)
+    assert ap.parse_args([]).engine == engine.DEFAULT_ENGINE
+    assert ap.parse_args(["--engine", "direct"]).engine == "direct"
+    searching = argparse.ArgumentParser()
+    engine.add_arguments(searching, engine="direct")
+    assert searching.parse_args([]).engine == "direct"
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--engine", "fast"])
+    job = engine.Job("a", dataclasses.replace(spec, engine="graph"), tmp_path)
+    assert engine.with_engine(job, "direct").spec.engine == "direct"
+    assert engine.with_engine(job, "direct").spec.key() == job.spec.key()
+    with pytest.raises(ValueError, match="engine 'fast'"):
+        engine.with_engine(job, "fast")

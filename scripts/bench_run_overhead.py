@@ -1,0 +1,7 @@
+#!/usr/bin/env python3
+"""The old name of ``python3 scripts/bench.py overhead``, with the same options."""
+import os
+import sys
+
+bench = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench.py")
+os.execv(sys.executable, [sys.executable, bench, "overhead", *sys.argv[1:]])
