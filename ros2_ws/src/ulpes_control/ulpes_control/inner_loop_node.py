@@ -30,9 +30,10 @@ from ulpes_common.lockstep import (
     CachedCount,
     StampInbox,
 )
-from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, publish_status
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.paramspec import ParamSpec
 from ulpes_common.ros_params import declare_parameters, fail, override_value, refuse_undeclared
+from ulpes_control.controller_status import ControllerStatus
 from ulpes_control.inner_loop import (
     LAW_MODULES_SPEC,
     RENAMED_PARAMS,
@@ -53,7 +54,9 @@ NODE_PARAMS = (
 _ZERO = (0.0, 0.0)
 
 
-class InnerLoopNode(Node):
+class InnerLoopNode(ControllerStatus, Node):
+    STATUS_NAME = "ulpes_control: inner_loop"
+    LOG_NAME = "inner loop"
     #: On sim time, the ROS clock is the stamp of the step last answered (set_sim_time), not a
     #: /clock reader (node_runtime.attach_sim_clock).
     SIM_CLOCK_FROM_STEPS = True
@@ -191,20 +194,6 @@ class InnerLoopNode(Node):
         if stamp % STATUS_PERIOD_NS == 0:
             self._publish_status(stamp)
         return True
-
-    def _publish_status(self, stamp: int) -> None:
-        values = {**self.counters, **self.undecodable.diagnostic_values()}
-        publish_status(self._pub_diag, "ulpes_control: inner_loop", values, stamp,
-                       "real-time" if self._realtime else "lock-step",
-                       warn=self.undecodable.total > 0)
-
-    def on_shutdown(self) -> None:
-        if self.undecodable.total or self.counters.get("skipped_states"):
-            self.get_logger().info(
-                f"inner loop: {self.counters['answered_steps']} steps answered"
-                + (f", {self.counters['skipped_states']} older states skipped"
-                   if self._realtime else "")
-                + f"; undecodable payloads dropped: {self.undecodable.summary()}")
 
 
 def main(args=None) -> None:

@@ -28,8 +28,9 @@ from ulpes_common.lockstep import (
     StampInbox,
 )
 from ulpes_common.markers import LINE_STRIP, MarkerSpec, encode_marker_array
-from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for, publish_status
+from ulpes_common.node_runtime import EXECUTOR_PARAM, main_for
 from ulpes_common.ros_params import declare_parameters, fail, refuse_undeclared
+from ulpes_control.controller_status import ControllerStatus
 from ulpes_control.outer_loop import OUTER_LOOP_PARAMS, RENAMED_PARAMS, OuterLoopController
 from ulpes_control.trajectory import path_polyline
 from ulpes_msgs.msg import AssistReference, CycleReport, Interaction
@@ -40,7 +41,9 @@ NODE_PARAMS = (
 )
 
 
-class OuterLoopNode(Node):
+class OuterLoopNode(ControllerStatus, Node):
+    STATUS_NAME = "ulpes_control: outer_loop"
+    LOG_NAME = "outer loop"
     #: On sim time, the ROS clock is the stamp of the step last answered (set_sim_time), not a
     #: /clock reader (node_runtime.attach_sim_clock).
     SIM_CLOCK_FROM_STEPS = True
@@ -170,20 +173,6 @@ class OuterLoopNode(Node):
         if stamp % STATUS_PERIOD_NS == 0:
             self._publish_status(stamp)
         return True
-
-    def _publish_status(self, stamp: int) -> None:
-        values = {**self.counters, **self.undecodable.diagnostic_values()}
-        publish_status(self._pub_diag, "ulpes_control: outer_loop", values, stamp,
-                       "real-time" if self._realtime else "lock-step",
-                       warn=self.undecodable.total > 0)
-
-    def on_shutdown(self) -> None:
-        if self.undecodable.total or self.counters.get("skipped_states"):
-            self.get_logger().info(
-                f"outer loop: {self.counters['answered_steps']} steps answered"
-                + (f", {self.counters['skipped_states']} older states skipped"
-                   if self._realtime else "")
-                + f"; undecodable payloads dropped: {self.undecodable.summary()}")
 
 
 def main(args=None) -> None:
