@@ -78,9 +78,10 @@ def test_the_table_is_what_the_nodes_publish(processes, ros_env, tmp_path):
                 assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL, name
                 # (the history depth is the writer's own: discovery does not carry it)
         # The recorder's gate is the table's topics of the other nodes (visualisation on).
-        log = (out / "logs" / "graph.log").read_text()
+        # (its log line follows the ready publisher it logs about: wait for the line, too)
         n_ready = len(topics.recorder_ready_topics(nodes))
-        assert f"ready: every publisher of {n_ready} topics matched" in log
+        line = f"ready: every publisher of {n_ready} topics matched"
+        _wait(_log_says(out / "logs" / "graph.log", line), 30, f"the recorder's '{line}'", run)
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
