@@ -93,7 +93,10 @@ def render_bag(doc: dict) -> str:
     """bench_bag's reader against the anchors, and metrics and figures on the same bag."""
     from .bag import format_result
 
-    return f"```\n{format_result(doc)}\n```"
+    # (the load average is in the provenance line above the table)
+    body = "\n".join(line for line in format_result(doc).splitlines()
+                     if not line.lstrip().startswith("load average"))
+    return f"```\n{body}\n```"
 
 
 def render_overhead(doc: dict) -> str:
