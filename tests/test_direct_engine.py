@@ -239,15 +239,100 @@ def test_the_direct_engine_is_deterministic(tmp_path):
     assert len(a[topics.CLOCK]) == 201
 
 
-def test_without_a_recording_the_metrics_are_the_recorded_runs(tmp_path):
-    options = ("--scenario", "case1", "--duration", "0.2")
-    assert _direct(tmp_path, "recorded", *options) == 0
-    assert _direct(tmp_path, "unrecorded", *options, "--no-record") == 0
+def assert_same_columns(bag, held) -> None:
+    """A run held in memory (``RunColumns``) gives what its bag gives: the same topics (type,
+    count, definition, QoS, time span) and, of every topic it holds, the same columns: names in
+    order, dtypes and values (NaN where NaN)."""
+    import numpy as np
+
+    a, b = bag.topics, held.topics
+    assert sorted(a) == sorted(b)
+    for name in a:
+        assert (a[name].type, a[name].count, a[name].definition, a[name].offered_qos_profiles) \
+            == (b[name].type, b[name].count, b[name].definition, b[name].offered_qos_profiles), name
+        assert bag.time_range_ns(name) == held.time_range_ns(name), name
+    recorded, kept = bag.columns(), held.columns()
+    assert {t for t, c in kept.items() if c} >= {*PER_STEP, topics.DIAGNOSTICS}
+    for topic, cols in kept.items():
+        if not cols:
+            continue
+        assert list(cols) == list(recorded[topic]), topic
+        for field, column in recorded[topic].items():
+            assert column.dtype == cols[field].dtype, (topic, field)
+            same = (np.array_equal(column, cols[field], equal_nan=True)
+                    if column.dtype.kind == "f" else np.array_equal(column, cols[field]))
+            assert same, (topic, field)
+
+
+#: The per-step topics (every field of each is held in memory).
+PER_STEP = (topics.CLOCK, topics.EXO_JOINT_STATES, topics.PATIENT_JOINT_STATES,
+            topics.INTERACTION, topics.TORQUE_COMMAND, topics.ASSIST_REFERENCE,
+            topics.INNER_STATE)
+
+
+@pytest.mark.parametrize("options", [
+    ("--scenario", "case1", "--duration", "0.2"),
+    ("--scenario", "case3", "--duration", "0.3", "--seed", "2", "--law", "tde_smc",
+     "--set", "plant.command.delay_steps=2"),
+    ("--scenario", "case1", "--duration", "1.2", *(x for h in HANDOVER for x in ("--set", h))),
+    ("--scenario", "case1", "--duration", "1", "--set", "plant.physics.max_joint_speed=0.3"),
+], ids=["case1", "case3-delay", "handover-cycles", "diverged"])
+def test_without_a_recording_the_columns_are_the_recorded_runs(tmp_path, options):
+    from ulpes_bringup import direct
+    from ulpes_record.bag_reader import Bag
+
+    code, _ = direct.run_folder(["--out", str(tmp_path / "recorded"), "--quiet", "--no-plots",
+                                 *options])
+    code_held, held = direct.run_folder(["--out", str(tmp_path / "held"), "--quiet",
+                                         "--no-plots", "--no-record", *options])
+    assert code == code_held
     recorded_, unrecorded = (json.loads((tmp_path / n / "summary.json").read_text())
-                             for n in ("recorded", "unrecorded"))
-    assert not (tmp_path / "unrecorded" / "bag").exists()
+                             for n in ("recorded", "held"))
+    assert not (tmp_path / "held" / "bag").exists()
     assert unrecorded["metrics"] == recorded_["metrics"]
-    assert unrecorded["metrics"]["inner_loop_steps"] == 201
+    assert unrecorded["status"] == recorded_["status"]
+    assert_same_columns(Bag(tmp_path / "recorded" / "bag"), held)
+    with pytest.raises(AttributeError, match="no bag file"):
+        held.messages()
+
+
+def test_a_warm_process_gives_each_run_what_a_fresh_one_gives(tmp_path):
+    """A study's worker makes run after run in one process: no seed, parameter, law or funnel
+    state passes from one run to the next, and a plug-in law of one run is not there for the
+    next (a fresh process would refuse the law)."""
+    from ulpes_bringup import direct
+
+    law_file = tmp_path / "direct_pd.py"
+    law_file.write_text(USER_LAW)
+
+    def held(name, *options):
+        code, cols = direct.run_folder(["--out", str(tmp_path / name), "--quiet", "--no-plots",
+                                        "--no-record", "--duration", "0.3", *options])
+        return code, cols
+
+    seed1 = ("--scenario", "case3", "--seed", "1")
+    code, first = held("first", *seed1)
+    assert code == 0
+    assert held("plug-in", "--scenario", "case1", "--law", "direct_pd", "--set",
+                f"inner_loop.laws.modules=['{law_file}']", "--set",
+                "inner_loop.direct_pd.kp=900")[0] == 0
+    assert held("other", "--scenario", "case3", "--seed", "2", "--law", "blf_smc")[0] == 0
+    code, again = held("again", *seed1)
+    assert code == 0
+    for topic in PER_STEP:
+        a, b = first.columns([topic])[topic], again.columns([topic])[topic]
+        assert list(a) == list(b) and all((a[k] == b[k]).all() for k in a), topic
+    # What a fresh process makes of the same run: the same metrics.
+    res = subprocess.run([sys.executable, "-m", "ulpes_bringup.direct", "--out",
+                          str(tmp_path / "fresh"), "--quiet", "--no-plots", "--no-record",
+                          "--duration", "0.3", *seed1], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    fresh, warm = (json.loads((tmp_path / n / "summary.json").read_text())["metrics"]
+                   for n in ("fresh", "again"))
+    assert fresh == warm
+    # The plug-in law went with its run.
+    assert held("leak", "--scenario", "case1", "--law", "direct_pd")[0] == 2
 
 
 @pytest.mark.parametrize("options, reason", [

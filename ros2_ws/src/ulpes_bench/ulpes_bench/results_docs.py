@@ -86,7 +86,7 @@ def render_studies(doc: dict) -> str:
     """bench_studies' table, speed-ups and equality lines (its bench.md)."""
     from .studies import table
 
-    return "\n".join(table(doc["rows"], doc.get("equal", {})))
+    return "\n".join(table(doc["rows"], doc.get("equal", {}), doc.get("direct_loop_s")))
 
 
 def render_bag(doc: dict) -> str:

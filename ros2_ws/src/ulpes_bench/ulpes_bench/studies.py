@@ -44,16 +44,45 @@ def _comparable(study: str, res: dict):
             "runs": [(r["law"], r["seed"], r["status"]) for r in res["runs"]]}
 
 
-def table(rows: list[dict], equal: dict) -> list[str]:
+def parse_mode(mode: str) -> tuple[str, str | None]:
+    """``serial`` or ``ray``, optionally ``:direct`` or ``:graph`` (the study's ``--engine``;
+    none: the study's default) -> (how, engine)."""
+    how, _, engine = mode.partition(":")
+    if how not in ("serial", "ray") or engine not in ("", "direct", "graph"):
+        raise SystemExit(f"bench.py studies: mode {mode!r}: serial or ray, optionally "
+                         ":direct or :graph")
+    return how, engine or None
+
+
+def slot_seconds(row: dict) -> float | None:
+    """Wall seconds a run held a slot: the wall time times the slots in use, per run."""
+    if not row.get("runs"):
+        return None
+    # (rows written before the slots were recorded: a local instance, one slot per core)
+    slots = (1 if parse_mode(row["mode"])[0] == "serial"
+             else row.get("slots") or os.cpu_count() or 1)
+    return row["wall_time"] * slots / row["runs"]
+
+
+def table(rows: list[dict], equal: dict, direct_loop_s: float | None = None) -> list[str]:
     """The table of ``bench.md`` (also the README's, made from the newest JSON in
     ``docs/results/bench_studies/``) and, per study, the speed-up and whether the results of
-    every mode are equal."""
-    md = ["| study | mode | runs | wall [s] | per run [s] | load avg before → after (1 min) | "
-          "exit |", "|---|---|---|---|---|---|---|"]
+    every mode are equal. ``direct_loop_s``: the direct loop's time for one run of the
+    Monte-Carlo's length, measured in the same invocation (a run's slot-seconds against it)."""
+    md = ["| study | mode | runs | wall [s] | slot-s per run | × direct loop | "
+          "load avg before → after (1 min) | exit |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        per = slot_seconds(r)
+        ratio = (f"{per / direct_loop_s:.2f}" if per and direct_loop_s
+                 and r["study"] == "montecarlo" else "-")
         md.append(f"| {r['study']} | {r['mode']} | {r['runs']} | {r['wall_time']:.0f} | "
-                  f"{r['wall_time'] / max(1, r['runs']):.1f} | {r['load_before'][0]} → "
-                  f"{r['load_after'][0]} | {r['exit']} |")
+                  f"{per:.1f} | {ratio} | {r['load_before'][0]} → {r['load_after'][0]} | "
+                  f"{r['exit']} |" if per is not None else
+                  f"| {r['study']} | {r['mode']} | {r['runs']} | {r['wall_time']:.0f} | - | - | "
+                  f"{r['load_before'][0]} → {r['load_after'][0]} | {r['exit']} |")
+    if direct_loop_s:
+        md.append(f"\nThe direct loop (the models alone, `bench.py graph`'s floor) ran one "
+                  f"Monte-Carlo run's length in {direct_loop_s:.2f} s in the same invocation.")
     for study in dict.fromkeys(r["study"] for r in rows):
         w = {r["mode"]: r["wall_time"] for r in rows if r["study"] == study}
         if "serial" in w and "ray" in w and w["ray"]:
@@ -64,6 +93,17 @@ def table(rows: list[dict], equal: dict) -> list[str]:
     return md
 
 
+def _slots(folder: Path, how: str) -> int:
+    """The graph slots the study ran on (its results.json says), 1 for a serial one."""
+    if how == "serial":
+        return 1
+    try:
+        res = json.loads((folder / "results.json").read_text())
+    except (OSError, ValueError):
+        return os.cpu_count() or 1
+    return int(res.get("slots") or res.get("config", {}).get("slots") or os.cpu_count() or 1)
+
+
 def main(argv=None, repo: Path | None = None) -> int:
     from .common import REPO, finish, provenance_line, stamp
 
@@ -71,7 +111,9 @@ def main(argv=None, repo: Path | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench.py studies",
                                  description=__doc__.strip().splitlines()[0])
     ap.add_argument("--out", type=Path, default=repo / "results" / "bench_studies")
-    ap.add_argument("--modes", default="serial,ray")
+    ap.add_argument("--modes", default="serial,ray",
+                    help="comma-separated: serial or ray, each optionally :direct or :graph "
+                         "(the studies' --engine; default: each study's own)")
     ap.add_argument("--studies", default="sweep,montecarlo")
     ap.add_argument("--sweep-args", default=None, help="arguments of sweep.py (default: none)")
     ap.add_argument("--mc-args", default=None,
@@ -93,7 +135,10 @@ def main(argv=None, repo: Path | None = None) -> int:
             folder = out / f"{study}-{mode}"
             cmd = [sys.executable, str(repo / "scripts" / script), *study_args,
                    "--out", str(folder)]
-            if mode == "serial":
+            how, engine = parse_mode(mode)
+            if engine:
+                cmd += ["--engine", engine]
+            if how == "serial":
                 cmd.append("--serial")
             elif args.ray_address:
                 cmd += ["--ray-address", args.ray_address]
@@ -111,7 +156,8 @@ def main(argv=None, repo: Path | None = None) -> int:
             n = len(res.get("points") or res.get("runs") or [])
             results[(study, mode)] = res
             rows.append({"study": study, "mode": mode, "exit": code, "wall_time": round(wall, 1),
-                         "runs": n, "load_before": [round(x, 2) for x in load0],
+                         "runs": n, "slots": _slots(folder, how),
+                         "load_before": [round(x, 2) for x in load0],
                          "load_after": [round(x, 2) for x in load1], "command": cmd[1:]})
             print(f"bench_studies: {study} {mode}: {wall:.0f} s wall, {n} runs, exit {code}",
                   flush=True)
@@ -121,12 +167,22 @@ def main(argv=None, repo: Path | None = None) -> int:
             first = _comparable(study, results[(study, modes[0])])
             equal[study] = all(_comparable(study, results[(study, m)]) == first
                                for m in modes[1:])
-    md = ["# Studies: wall time, serial against Ray", "",
+    direct_loop_s = None
+    if "montecarlo" in studies:
+        from .graph import direct_child
+
+        mc = shlex.split(extra["montecarlo"]) if extra["montecarlo"] is not None else []
+        duration = float(mc[mc.index("--duration") + 1]) if "--duration" in mc else 40.0
+        direct_loop_s = round(direct_child(duration, repo / "scenarios" / "case3.yaml")["wall_s"],
+                              3)
+        print(f"bench_studies: the direct loop, {duration:g} s of Case 3: {direct_loop_s} s",
+              flush=True)
+    md = ["# Studies: wall time, serial against Ray, per engine", "",
           f"`python3 scripts/bench.py studies "
           f"{shlex.join(argv if argv is not None else sys.argv[1:])}` on {os.cpu_count()} cores "
-          f"({provenance_line(head)}).", "", *table(rows, equal)]
+          f"({provenance_line(head)}).", "", *table(rows, equal, direct_loop_s)]
     (out / "bench.md").write_text("\n".join(md) + "\n")
-    (out / "bench.json").write_text(json.dumps({**finish(head), "rows": rows, "equal": equal},
-                                               indent=2))
+    (out / "bench.json").write_text(json.dumps({**finish(head), "rows": rows, "equal": equal,
+                                                "direct_loop_s": direct_loop_s}, indent=2))
     print("\n".join(md))
     return 0 if all(r["exit"] == 0 for r in rows) and all(equal.values()) else 1

@@ -34,12 +34,12 @@ own controller, ``--nodes``), the live view, a run without an end (duration 0).
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
+import gc
 import json
 import math
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -123,6 +123,39 @@ def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
     return w.bytes()
 
 
+def recorded_topics(recorder: dict, publishers: dict[str, int]
+                    ) -> tuple[dict[str, str], set[str]]:
+    """What the recorder of parameters ``recorder`` records of a graph whose topics have
+    ``publishers``: ({topic: type}, the topics listed even when silent). Its record.topics
+    (typed ones listed even when silent) and, with discovery on, every graph topic that has a
+    publisher."""
+    from ulpes_record.topic_entries import DEFAULT_TOPICS, parse_topic_entry
+
+    wanted = [parse_topic_entry(e) for e in recorder.get("record.topics", DEFAULT_TOPICS)]
+    types = {name: t for name, t in wanted if t}
+    listed = set(types)
+    untyped = {name for name, t in wanted if not t}
+    discover = float(recorder.get("record.discovery_period", 0.5)) > 0
+    for name, type_name in topics.GRAPH_TOPICS.items():
+        if publishers.get(name) and (discover or name in untyped):
+            types.setdefault(name, type_name)
+    return types, listed
+
+
+def run_metadata(recorder: dict, run_info: dict) -> dict[str, str]:
+    """The run metadata record (``ulpes_sim.run``) as the recorder writes it."""
+    from ulpes_record import __version__
+
+    info = {"recorder": f"ulpes_record {__version__}",
+            "scenario_name": recorder.get("run.scenario_name", ""),
+            "scenario_file": recorder.get("run.scenario_file", ""),
+            "started_at": datetime.datetime.now().astimezone().isoformat(timespec="seconds")}
+    for key, value in run_info.items():
+        info[str(key)] = value if isinstance(value, str) else json.dumps(value)
+    info["run_info"] = json.dumps(run_info)
+    return info
+
+
 class _Recording:
     """The recorder's part: topics registered on their first message with their offered QoS,
     bytes queued to the recorder's sink (``bag.writer``: ``process``, a
@@ -133,11 +166,9 @@ class _Recording:
 
     def __init__(self, folder: Path, recorder: dict, publishers: dict[str, int],
                  scenario_text: bytes | None, run_info: dict):
-        from ulpes_record import __version__
         from ulpes_record.bag_process import ProcessBagSink
         from ulpes_record.bag_sink import BagSink
         from ulpes_record.bag_writer import BagWriter
-        from ulpes_record.topic_entries import DEFAULT_TOPICS, parse_topic_entry
 
         options = dict(chunk_size=recorder.get("bag.chunk_size", 1 << 20),
                        compression=recorder.get("bag.compression", "zstd"))
@@ -146,26 +177,11 @@ class _Recording:
         else:
             self._bag = BagWriter(folder, **options)
             self.sink = BagSink(self._bag)
-        # What the recorder records: its record.topics (typed ones listed even when silent)
-        # and, with discovery on, every graph topic that has a publisher.
-        wanted = [parse_topic_entry(e) for e in recorder.get("record.topics", DEFAULT_TOPICS)]
-        self._types = {name: t for name, t in wanted if t}
-        self._listed = set(self._types)
-        untyped = {name for name, t in wanted if not t}
-        discover = float(recorder.get("record.discovery_period", 0.5)) > 0
-        for name, type_name in topics.GRAPH_TOPICS.items():
-            if publishers.get(name) and (discover or name in untyped):
-                self._types.setdefault(name, type_name)
+        self._types, self._listed = recorded_topics(recorder, publishers)
         self._publishers = publishers
         self._keys: dict[str, int] = {}
         self.received = 0
-        info = {"recorder": f"ulpes_record {__version__}",
-                "scenario_name": recorder.get("run.scenario_name", ""),
-                "scenario_file": recorder.get("run.scenario_file", ""),
-                "started_at": datetime.datetime.now().astimezone().isoformat(timespec="seconds")}
-        for key, value in run_info.items():
-            info[str(key)] = value if isinstance(value, str) else json.dumps(value)
-        info["run_info"] = json.dumps(run_info)
+        info = run_metadata(recorder, run_info)
         self._bag.add_metadata("ulpes_sim.run", info)
         self._bag.set_custom_data({k: info[k] for k in ("scenario_name", "law", "seed")
                                    if k in info})
@@ -262,9 +278,9 @@ class DirectGraph:
         # The one-process host's order: outer loop, inner loop, plant.
         self._building = "outer_loop"
         self.outer = OuterLoopController(_pick(outer, OUTER_LOOP_PARAMS))
-        self._path_marker = MarkerSpec("desired_path", 0, LINE_STRIP, (0.004, 0.0, 0.0),
+        self.path_marker = MarkerSpec("desired_path", 0, LINE_STRIP, (0.004, 0.0, 0.0),
                                        (0.1, 0.75, 0.2, 0.8))
-        self._path_marker.points = [(x, y, 0.0) for x, y in
+        self.path_marker.points = [(x, y, 0.0) for x, y in
                                     path_polyline(self.outer.generator.path)]
         self._building = "inner_loop"
         load_laws(inner.get(LAW_MODULES_SPEC.name) or ())
@@ -293,32 +309,24 @@ class DirectGraph:
             self.plant.close()
 
     # ----- the run ----------------------------------------------------------------------------
-    def run(self, sink=lambda topic: None, deadline: float | None = None) -> Outcome:
-        """Step to the end. ``sink(topic)``: the callable taking each payload of ``topic``
-        (None: not recorded). ``deadline``: a ``time.monotonic()`` after which the run stops
-        (``Outcome.timed_out``); KeyboardInterrupt stops it too (``Outcome.interrupted``)."""
+    def run(self, out=None, deadline: float | None = None) -> Outcome:
+        """Step to the end, handing what each node publishes to ``out``: a :class:`Published`
+        (the CDR bytes, to a recording) or a ``direct_columns.ColumnsOut`` (the values, no
+        bytes); default: published to nothing. ``deadline``: a ``time.monotonic()`` after which
+        the run stops (``Outcome.timed_out``); KeyboardInterrupt stops it too
+        (``Outcome.interrupted``).
+
+        Each model is fed the values its node reads from the bytes: the same floats (a float64
+        goes through CDR unchanged, and every per-joint field is a tuple of Python floats on
+        both sides), so no bytes are made or read between the models; ``tests/
+        test_direct_engine.py`` holds the result to the graph's."""
         from ulpes_sim.plant_model import InvalidCommand, PlantDiverged
 
-        T = topics
-        put = {name: sink(name) or _drop for name in T.GRAPH_TOPICS}
-        put_clock, put_exo, put_patient = put[T.CLOCK], put[T.EXO_JOINT_STATES], \
-            put[T.PATIENT_JOINT_STATES]
-        put_reference, put_cycle, put_path = put[T.ASSIST_REFERENCE], put[T.CYCLE_REPORT], \
-            put[T.PATH_MARKERS]
-        put_command, put_inner, put_interaction = put[T.TORQUE_COMMAND], put[T.INNER_STATE], \
-            put[T.INTERACTION]
-        put_diag, put_tf, put_markers = put[T.DIAGNOSTICS], put[T.TF], put[T.VISUALIZATION_MARKERS]
-
+        out = out if out is not None else Published(lambda topic: None, self)
         plant, outer, inner, frames = self.plant, self.outer, self.inner, self.frames
-        encode_clock = cdr_messages.encode_clock
-        encode_exo = cdr_messages.JointStateEncoder(T.EXO_JOINT_NAMES).encode
-        encode_patient = cdr_messages.JointStateEncoder(T.PATIENT_JOINT_NAMES).encode
-        encode_interaction = cdr_messages.InteractionEncoder().encode
-        encode_reference = cdr_messages.AssistReferenceEncoder().encode
-        encode_command = cdr_messages.JointTorqueCommandEncoder().encode
-        encode_inner = cdr_messages.encode_inner_loop_state
-        arm_state, read_reference = wire.arm_state, wire.assist_reference
-        read_interaction, read_command = wire.interaction, wire.torque_command
+        publish_state, publish_reference, publish_cycle = out.state, out.reference, out.cycle
+        publish_inner, publish_interaction = out.inner, out.interaction
+        publish_frame, publish_status, publish_plant = out.frame, out.status, out.plant_status
         measure, apply_and_step = plant.measure, plant.apply_and_step
         record_interaction, outer_update, inner_update = (outer.record_interaction,
                                                           outer.update, inner.update)
@@ -341,80 +349,44 @@ class DirectGraph:
             values["saturation_shoulder"], values["saturation_elbow"] = int(sat[0]), int(sat[1])
             values["sim_time"] = f"{step * plant.dt:.3f}"
             level = _OK if c["deadline_misses"] + c["rejected_commands"] == 0 else _WARN
-            put_diag(encode_diagnostic_array(step * dt_ns, [(level, "ulpes_sim: plant",
-                                                             "lock-step", "pybullet", values)]))
+            publish_plant(step * dt_ns, level, values)
 
-        def controller_status(node: str, stamp: int) -> None:
-            put_diag(encode_diagnostic_array(stamp, [(
-                _OK, f"ulpes_control: {node}", "lock-step", "",
-                {"answered_steps": answered[node], **undecodable})]))
-
-        def publish_state(step: int) -> tuple[int, bytes, bytes]:
+        def state(step: int):
             ns = step * dt_ns
-            put_clock(encode_clock(ns))
             m = measure()
-            exo = encode_exo(ns, m.exo_position, m.exo_velocity, applied_motor)
-            put_exo(exo)
-            patient = encode_patient(ns, m.patient_position, m.patient_velocity, applied_muscle)
-            put_patient(patient)
-            return ns, exo, patient
+            publish_state(ns, m, applied_motor, applied_muscle)
+            return ns, m
 
-        def answer(ns: int, exo_bytes: bytes, patient_bytes: bytes):
-            """The outer loop, then the inner loop, on the state stamped ``ns``: (reference,
-            command) as the plant reads them."""
-            patient = arm_state(patient_bytes)
+        def answer(ns: int, m):
+            """The outer loop, then the inner loop, on the state ``m`` stamped ``ns``: (the
+            outer loop's AssistCommand, the command's torques) as the plant reads them."""
             if interaction is not None:  # the Interaction of the step it answered before
                 record_interaction(interaction.assist_torque, interaction.muscle_torque)
-            out = outer_update(ns * 1e-9, patient.position, patient.velocity)
-            ref_bytes = encode_reference(
-                ns, out.cycle, out.cycle_duration, out.cycle_time,
-                (float(out.endpoint_desired[0]), float(out.endpoint_desired[1]), 0.0),
-                out.position, out.velocity, out.acceleration, out.assist_torque)
-            put_reference(ref_bytes)
-            report = out.cycle_report
-            if report is not None:
-                put_cycle(cdr_messages.encode_cycle_report(
-                    ns, report.cycle, float(report.start_time), float(report.duration),
-                    float(report.mean_assist), report.mean_assist_definition,
-                    float(report.next_duration)))
-                put_path(encode_marker_array([self._path_marker], ns))
+            a = outer_update(ns * 1e-9, m.patient_position, m.patient_velocity)
+            publish_reference(ns, a)
+            if a.cycle_report is not None:
+                publish_cycle(ns, a.cycle_report)
             answered["outer_loop"] += 1
             if ns % STATUS_PERIOD_NS == 0:
-                controller_status("outer_loop", ns)
-            ref = read_reference(ref_bytes)
-            exo = arm_state(exo_bytes)
-            o = inner_update(ns * 1e-9, exo.position, exo.velocity, exo.effort,
-                             patient.position, patient.velocity, ref.assist_torque)
-            command = encode_command(ns, o.torque_saturated)
-            put_command(command)
-            put_inner(encode_inner(
-                ns, o.law, o.reference_position, o.reference_velocity,
-                o.reference_acceleration, o.tracking_error, o.funnel_lower, o.funnel_upper,
-                float(o.shifting), o.auxiliary, o.lumped_estimate, o.adaptive_estimate,
-                o.torque_unsaturated, o.torque_saturated, o.funnel_violation))
+                publish_status("outer_loop", ns, answered["outer_loop"], undecodable)
+            o = inner_update(ns * 1e-9, m.exo_position, m.exo_velocity, applied_motor,
+                             m.patient_position, m.patient_velocity, a.assist_torque)
+            publish_inner(ns, o)
             answered["inner_loop"] += 1
             if ns % STATUS_PERIOD_NS == 0:
-                controller_status("inner_loop", ns)
-            return ref, read_command(command)
+                publish_status("inner_loop", ns, answered["inner_loop"], undecodable)
+            return a, o.torque_saturated
 
-        # At construction: the outer loop's path, the plant's description and fixed frames.
-        put_path(encode_marker_array([self._path_marker], 0))
-        if every is not None:
-            put[T.ROBOT_DESCRIPTION](encode_string(frames.description()))
-            put[T.TF_STATIC](cdr_messages.TFMessageEncoder(
-                [(t.parent, t.child) for t in frames.static_frames()]).encode(
-                0, [(t.translation, t.rotation) for t in frames.static_frames()]))
-
+        out.start()
         outcome = Outcome()
         applied_motor = applied_muscle = (0.0, 0.0)
         interaction = None
         step = 0
         t0 = time.monotonic()
-        ns, exo_bytes, patient_bytes = publish_state(0)
+        ns, m = state(0)
         try:
             while True:
-                ref, cmd = answer(ns, exo_bytes, patient_bytes)
-                effort = cmd.effort
+                a, effort = answer(ns, m)
                 if len(effort) != 2 or not all(isfinite(e) and abs(e) <= reject_above
                                                for e in effort):
                     counters["rejected_commands"] += 1
@@ -425,39 +397,33 @@ class DirectGraph:
                 command = delay.push(command)
                 try:
                     try:
-                        rec = apply_and_step(command, ref.position, ref.velocity)
+                        rec = apply_and_step(command, a.position, a.velocity)
                     except InvalidCommand:
                         counters["rejected_commands"] += 1
-                        rec = apply_and_step(None, ref.position, ref.velocity)
+                        rec = apply_and_step(None, a.position, a.velocity)
                         command = None
                 except PlantDiverged as exc:
                     t = step * plant.dt
                     outcome.code, outcome.node = 3, "plant"
                     outcome.reason = f"plant diverged at t = {t:.3f} s sim: {exc}"
-                    publish_state(step)  # the final state: the one before, again
+                    state(step)  # the final state: the one before, again
                     plant_diagnostics(step)
                     break
-                inter_bytes = encode_interaction(
-                    ns, rec.assist_torque, rec.muscle_torque, rec.tremor_torque,
-                    (rec.endpoint[0], rec.endpoint[1], 0.0), rec.motor_torque,
-                    rec.movement_capability, command is not None)
-                put_interaction(inter_bytes)
-                interaction = read_interaction(inter_bytes)
+                publish_interaction(ns, rec, command is not None)
+                interaction = rec
                 applied_motor, applied_muscle = rec.motor_torque, rec.muscle_torque
                 step += 1
                 counters["steps"] = step
                 if step % diag_every == 0:
                     plant_diagnostics(step)
                 if step >= end_step:  # the final state, answered by the controllers
-                    ns, exo_bytes, patient_bytes = publish_state(step)
+                    ns, m = state(step)
                     plant_diagnostics(step)
-                    answer(ns, exo_bytes, patient_bytes)
+                    answer(ns, m)
                     break
-                ns, exo_bytes, patient_bytes = publish_state(step)
+                ns, m = state(step)
                 if every is not None and step % every == 0:
-                    tf, markers = frames.frame(step, rec, ref)
-                    put_tf(tf)
-                    put_markers(markers)
+                    publish_frame(step, rec, ns, a)
                 if deadline is not None and step % _DEADLINE_CHECK == 0 \
                         and time.monotonic() > deadline:
                     outcome.timed_out = True
@@ -469,8 +435,111 @@ class DirectGraph:
         return outcome
 
 
+class Published:
+    """What the nodes publish, as the CDR bytes they publish, to ``sink(topic)``: the callable
+    taking each payload of ``topic`` (None: not recorded)."""
+
+    def __init__(self, sink, graph: DirectGraph):
+        T = topics
+        put = {name: sink(name) or _drop for name in T.GRAPH_TOPICS}
+        self._put = put
+        self._graph = graph
+        self._clock, self._exo, self._patient = (put[T.CLOCK], put[T.EXO_JOINT_STATES],
+                                                 put[T.PATIENT_JOINT_STATES])
+        self._reference, self._cycle, self._path = (put[T.ASSIST_REFERENCE],
+                                                    put[T.CYCLE_REPORT], put[T.PATH_MARKERS])
+        self._command, self._inner, self._interaction = (put[T.TORQUE_COMMAND],
+                                                         put[T.INNER_STATE], put[T.INTERACTION])
+        self._diag, self._tf, self._markers = (put[T.DIAGNOSTICS], put[T.TF],
+                                               put[T.VISUALIZATION_MARKERS])
+        self._encode_clock = cdr_messages.encode_clock
+        self._encode_exo = cdr_messages.JointStateEncoder(T.EXO_JOINT_NAMES).encode
+        self._encode_patient = cdr_messages.JointStateEncoder(T.PATIENT_JOINT_NAMES).encode
+        self._encode_interaction = cdr_messages.InteractionEncoder().encode
+        self._encode_reference = cdr_messages.AssistReferenceEncoder().encode
+        self._encode_command = cdr_messages.JointTorqueCommandEncoder().encode
+
+    def start(self) -> None:
+        """At construction: the outer loop's path, the plant's description and fixed frames."""
+        g = self._graph
+        self._path(encode_marker_array([g.path_marker], 0))
+        frames = g.frames
+        if frames.every is not None:
+            self._put[topics.ROBOT_DESCRIPTION](encode_string(frames.description()))
+            self._put[topics.TF_STATIC](cdr_messages.TFMessageEncoder(
+                [(t.parent, t.child) for t in frames.static_frames()]).encode(
+                0, [(t.translation, t.rotation) for t in frames.static_frames()]))
+
+    def state(self, ns: int, m, motor, muscle) -> None:
+        self._clock(self._encode_clock(ns))
+        self._exo(self._encode_exo(ns, m.exo_position, m.exo_velocity, motor))
+        self._patient(self._encode_patient(ns, m.patient_position, m.patient_velocity, muscle))
+
+    def reference(self, ns: int, a) -> None:
+        d = a.endpoint_desired
+        self._reference(self._encode_reference(
+            ns, a.cycle, a.cycle_duration, a.cycle_time, (float(d[0]), float(d[1]), 0.0),
+            a.position, a.velocity, a.acceleration, a.assist_torque))
+
+    def cycle(self, ns: int, report) -> None:
+        self._cycle(cdr_messages.encode_cycle_report(
+            ns, report.cycle, float(report.start_time), float(report.duration),
+            float(report.mean_assist), report.mean_assist_definition,
+            float(report.next_duration)))
+        self._path(encode_marker_array([self._graph.path_marker], ns))
+
+    def inner(self, ns: int, o) -> None:
+        self._command(self._encode_command(ns, o.torque_saturated))
+        self._inner(cdr_messages.encode_inner_loop_state(
+            ns, o.law, o.reference_position, o.reference_velocity, o.reference_acceleration,
+            o.tracking_error, o.funnel_lower, o.funnel_upper, float(o.shifting), o.auxiliary,
+            o.lumped_estimate, o.adaptive_estimate, o.torque_unsaturated, o.torque_saturated,
+            o.funnel_violation))
+
+    def interaction(self, ns: int, rec, accepted: bool) -> None:
+        self._interaction(self._encode_interaction(
+            ns, rec.assist_torque, rec.muscle_torque, rec.tremor_torque,
+            (rec.endpoint[0], rec.endpoint[1], 0.0), rec.motor_torque,
+            rec.movement_capability, accepted))
+
+    def frame(self, step: int, rec, ns: int, a) -> None:
+        """/tf and the markers of ``step``; ``a``: the AssistCommand the plant applied, as the
+        plant reads its AssistReference."""
+        d = a.endpoint_desired
+        reference = wire.AssistReferenceView(
+            ns, a.position, a.velocity, a.assist_torque, a.cycle, float(a.cycle_duration),
+            wire.PointView(float(d[0]), float(d[1]), 0.0))
+        tf, markers = self._graph.frames.frame(step, rec, reference)
+        self._tf(tf)
+        self._markers(markers)
+
+    def status(self, node: str, ns: int, answered: int, undecodable: dict) -> None:
+        self._diag(encode_diagnostic_array(ns, [(
+            _OK, f"ulpes_control: {node}", "lock-step", "",
+            {"answered_steps": answered, **undecodable})]))
+
+    def plant_status(self, ns: int, level: int, values: dict) -> None:
+        self._diag(encode_diagnostic_array(ns, [(level, "ulpes_sim: plant", "lock-step",
+                                                 "pybullet", values)]))
+
+
 def _drop(data: bytes) -> None:
     pass
+
+
+@contextlib.contextmanager
+def no_cyclic_gc():
+    """No cyclic garbage collection in the block (a run): the models make no reference cycles
+    (about 10 objects collected over a 40 s run), while the collector's passes over what a run
+    keeps (its outputs, 40 001 per topic without a recording) cost ~0.6 s of a 40 s Case-3
+    run's 5 s. Reference counting still frees everything else as it goes."""
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def record(values: dict, folder: Path, scenario_text: bytes | None = None,
@@ -479,42 +548,82 @@ def record(values: dict, folder: Path, scenario_text: bytes | None = None,
     into the bag folder ``folder`` as the graph's recorder records it (the run metadata of
     ``recorder.run.info``; ``scenario_text`` attached as the scenario). A node that does not
     start: ``Outcome.failure`` and no bag. Refused: :class:`Refused`."""
+    return run(values, folder, scenario_text, deadline)[0]
+
+
+def run(values: dict, folder: Path | None, scenario_text: bytes | None = None,
+        deadline: float | None = None):
+    """:func:`record` into ``folder``, or with ``folder`` None no bag: the run kept as the
+    columns its bag would give (``direct_columns``). Returns (Outcome, the
+    ``ulpes_record.run_columns.RunColumns`` of the run without a bag, else None)."""
     graph = DirectGraph(values)
     if graph.failure is not None:
         outcome = Outcome(1, *graph.failure)
         outcome.failure = graph.failure
-        return outcome
-    run_info = json.loads((values.get("recorder") or {}).get("run.info") or "{}")
+        return outcome, None
+    recorder = values.get("recorder") or {}
+    run_info = json.loads(recorder.get("run.info") or "{}")
+    if folder is None:
+        from ulpes_bringup.direct_columns import ColumnsOut
+
+        publishers = graph.publishers()
+        collected = ColumnsOut(graph, *recorded_topics(recorder, publishers), publishers)
+        try:
+            with no_cyclic_gc():
+                outcome = graph.run(collected, deadline)
+                columns = collected.run_columns(
+                    run_info, None if scenario_text is None
+                    else scenario_text.decode(errors="replace"), {"engine": "direct"})
+                del collected  # the models' outputs, before the collector sees them
+        finally:
+            graph.close()
+        outcome.dt = graph.plant.dt
+        return outcome, columns
     recording = None
     try:
-        recording = _Recording(folder, values.get("recorder") or {}, graph.publishers(),
-                               scenario_text, run_info)
-        outcome = graph.run(recording.put_for, deadline)
+        recording = _Recording(folder, recorder, graph.publishers(), scenario_text, run_info)
+        with no_cyclic_gc():
+            outcome = graph.run(Published(recording.put_for, graph), deadline)
     finally:
         graph.close()
         if recording is not None:
             recording.close({"engine": "direct"})
     outcome.dt = graph.plant.dt
-    return outcome
+    return outcome, None
 
 
 # ----- a run folder, as run_sim writes it --------------------------------------------------------
 def main(argv=None, repo: Path | None = None, deadline: float | None = None):
+    """:func:`run_folder`'s exit status (or :data:`TIMED_OUT`)."""
+    return run_folder(argv, repo, deadline)[0]
+
+
+def run_folder(argv=None, repo: Path | None = None, deadline: float | None = None):
+    """:func:`_run_folder` (below), leaving no law behind: a process that makes one run after
+    another (a study's warm worker) gives each the laws a fresh process would."""
+    from ulpes_control.laws import registry_scope
+
+    with registry_scope():
+        return _run_folder(argv, repo, deadline)
+
+
+def _run_folder(argv=None, repo: Path | None = None, deadline: float | None = None):
     """run_sim's command line, run by the direct engine into a run folder as run_sim's
-    (params.yaml, bag/, summary.json with the metrics from the bag; ``--no-record``: the bag in
-    a temporary folder, read for the metrics and removed). Returns run_sim's exit status, or
-    :data:`TIMED_OUT` when ``deadline`` (``time.monotonic()``) passed. Refuses (status 2) what
-    the engine cannot make equal to the graph, naming why."""
-    from ulpes_bringup import run
+    (params.yaml, bag/, summary.json with the metrics from the bag; ``--no-record``: no bag,
+    the metrics from the columns it would give, kept in memory). Returns (run_sim's exit
+    status, or :data:`TIMED_OUT` when ``deadline`` (``time.monotonic()``) passed; the run's
+    ``RunColumns`` with ``--no-record``, else None). Refuses (status 2) what the engine cannot
+    make equal to the graph, naming why."""
+    from ulpes_bringup import run as run_sim
     from ulpes_bringup.scenario import ScenarioError, default_scenarios_dir
     from ulpes_bringup.validate import model_differences
 
     repo = Path(repo) if repo is not None else default_scenarios_dir().parent
     t_wall0 = time.monotonic()
-    args = run.parse_args(argv)
+    args = run_sim.parse_args(argv)
     refused = None
     if args.nodes is not None or args.join:
-        here, error = run.local_nodes(args)
+        here, error = run_sim.local_nodes(args)
         refused = error or refusal({}, nodes=here)
     elif args.live is not None:
         refused = refusal({}, live=True)
@@ -522,16 +631,16 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
         refused = "--discovery joins hosts through DDS, which the direct engine has none of"
     if refused:
         print(f"run_sim: {refused}; nothing was started", file=sys.stderr)
-        return 2
+        return 2, None
     try:
-        scenario = run.build_scenario(args, repo)
+        scenario = run_sim.build_scenario(args, repo)
     except ScenarioError as exc:
         n = len(exc.errors)
         print(f"run_sim: {n} error{'s' if n > 1 else ''} in the parameters; nothing "
               "was started:", file=sys.stderr)
         for line in exc.errors:
             print(f"  {line}", file=sys.stderr)
-        return exc.exit_code
+        return exc.exit_code, None
     args.scenario_name = scenario.name
     law = scenario.get("inner_loop", "law", "uptac")
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -539,18 +648,18 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
     if (out / "bag").exists():
         print(f"run_sim: {out / 'bag'} already exists; choose another --out",
               file=sys.stderr)
-        return 2
-    unwritable = run.writable_folder(out)
+        return 2, None
+    unwritable = run_sim.writable_folder(out)
     if unwritable:
         print(f"run_sim: the run folder {out} cannot be written: {unwritable}; "
               "nothing was started", file=sys.stderr)
-        return 2
-    run.apply_run_settings(scenario.values, args, out, args.scenario_name)
+        return 2, None
+    run_sim.apply_run_settings(scenario.values, args, out, args.scenario_name)
     why = refusal(scenario.values)
     if why:
         print(f"run_sim: the direct engine cannot stand for this graph: {why}; nothing "
               "was started", file=sys.stderr)
-        return 2
+        return 2, None
     params_file = scenario.write(out / "params.yaml")
     duration = scenario.get("plant", "duration", 40.0)
     print(f"run_sim: scenario {args.scenario_name}, law {law}, {duration:g} s sim, "
@@ -563,12 +672,8 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
     run_info["engine"] = "direct"
     scenario.values["recorder"]["run.info"] = json.dumps(run_info)
 
-    tmp = None
-    folder = out / "bag"
-    if args.no_record:
-        tmp = Path(tempfile.mkdtemp(prefix="ulpes_direct_"))
-        folder = tmp / "bag"
-    outcome = record(scenario.values, folder, params_file.read_bytes(), deadline)
+    folder = None if args.no_record else out / "bag"
+    outcome, columns = run(scenario.values, folder, params_file.read_bytes(), deadline)
     wall = time.monotonic() - t_wall0
 
     failure = outcome.failure
@@ -576,7 +681,7 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
     interrupted = outcome.interrupted or outcome.timed_out
     summary = {"scenario": args.scenario_name, "law": law, "run_folder": str(out),
                "engine": "direct",
-               "status": run.run_status(failure, diverged, interrupted),
+               "status": run_sim.run_status(failure, diverged, interrupted),
                "wall_time": round(wall, 2)}
     if diverged:
         summary["diverged"] = diverged
@@ -588,24 +693,17 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
         print(f"run_sim: node '{failure[0]}' failed: {failure[1]}", file=sys.stderr)
     elif diverged:
         print(f"run_sim: {diverged}", file=sys.stderr)
-    if failure is None:
-        summary_out = out
-        if tmp is not None:  # the metrics of the temporary bag, then it goes
-            (tmp / "logs").mkdir(exist_ok=True)
-            summary_out = tmp
-        run.finish_summary(summary, summary_out, plots=not args.no_plots and summary["status"]
-                           == "ok" and tmp is None, steps=outcome.steps or None)
-        if tmp is not None:
-            summary.pop("bag", None)
-            summary["run_folder"] = str(out)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2,
-                                                 default=run._json_default))
-    if tmp is not None:
-        shutil.rmtree(tmp, ignore_errors=True)
-    run._print_summary(summary)
+    if failure is None:  # the metrics of the bag, or of its columns held here
+        run_sim.finish_summary(summary, out, plots=not args.no_plots and columns is None
+                               and summary["status"] == "ok", steps=outcome.steps or None,
+                               bag=columns)
+    else:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2,
+                                                     default=run_sim._json_default))
+    run_sim._print_summary(summary)
     if outcome.timed_out:
-        return TIMED_OUT
-    return run.EXIT_STATUS.get(summary["status"].split(":")[0], 1)
+        return TIMED_OUT, columns
+    return run_sim.EXIT_STATUS.get(summary["status"].split(":")[0], 1), columns
 
 
 if __name__ == "__main__":

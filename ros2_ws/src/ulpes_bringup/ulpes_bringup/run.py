@@ -385,7 +385,7 @@ def cpu_per_step_us(start: dict[str, float], end: dict[str, float], steps: int) 
 
 
 def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = None,
-                   timings: Timings | None = None) -> dict:
+                   timings: Timings | None = None, bag=None) -> dict:
     """Add what the bag says (metrics, figures when ``plots``, its path) to ``summary`` and
     write it to ``out/summary.json``. ``steps``: the plant's own count of the steps it took;
     ``recording_gaps`` lists what the bag lacks of the plant's per-step topics (fewer messages
@@ -394,16 +394,18 @@ def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = No
 
     The bag is opened once and read in one pass: every topic of the metrics and, with
     ``plots``, of the figures (``Bag`` keeps the columns it has read, so the metrics, the stall
-    counts and the figures take theirs from that pass)."""
+    counts and the figures take theirs from that pass). ``bag``: the run's columns held in
+    memory (``ulpes_record.run_columns.RunColumns``: a direct run without a recording) instead
+    of ``out/bag``."""
     timings = timings or Timings(False)
     folder = out / "bag"
-    if folder.exists():
-        bag = folder
+    held = bag is not None
+    if held or folder.exists():
         try:
             from ulpes_record.bag_reader import Bag
             from ulpes_record.metrics import SUMMARY_TOPICS, compute_metrics, recording_gaps
 
-            bag = Bag(folder)
+            bag = bag if held else Bag(folder)
             wanted = list(SUMMARY_TOPICS)
             if plots:
                 from ulpes_record.plots import PLOT_TOPICS  # no matplotlib until drawing
@@ -417,7 +419,7 @@ def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = No
         try:  # what the nodes' raw readers dropped, per node and reason (/diagnostics)
             from ulpes_record.bag_reader import open_bag
             from ulpes_record.metrics import undecodable_payloads
-            summary["undecodable_payloads"] = undecodable_payloads(open_bag(bag))
+            summary["undecodable_payloads"] = undecodable_payloads(open_bag(bag or folder))
         except Exception as exc:
             summary["undecodable_payloads_error"] = f"{type(exc).__name__}: {exc}"
         timings.mark("metrics")
@@ -430,7 +432,8 @@ def finish_summary(summary: dict, out: Path, plots: bool, steps: int | None = No
             except Exception as exc:
                 summary["plots_error"] = f"{type(exc).__name__}: {exc}"
             timings.mark("plots")
-        summary["bag"] = str(folder)
+        if not held:
+            summary["bag"] = str(folder)
     if timings.enabled:
         summary["timings_s"] = dict(timings.marks)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from ulpes_experiments import engine
+from ulpes_experiments import engine, grid
 from ulpes_experiments.runner import TAG, RunSpec, reusable, run_graph
 from ulpes_experiments.variants import load_scenario
 
@@ -25,20 +25,30 @@ def test_the_engine_is_not_part_of_the_reuse_key(spec):
 
 def test_a_direct_run_through_the_runner(spec, tmp_path, scenarios_dir):
     repo = scenarios_dir.parent
-    summary = run_graph(spec, tmp_path / "run", repo)
+    summary = run_graph(spec, tmp_path / "run", repo, analyse=grid.run_analysis)
     exp = summary[TAG]
     assert (exp["status"], exp["engine"], exp["attempts"]) == ("ok", "direct", 1), \
         (tmp_path / "run" / "run_sim.out").read_text()
     assert exp["recording_complete"] and exp["key"] == spec.key()
     assert summary["metrics"]["inner_loop_steps"] == 201
-    assert (tmp_path / "run" / "bag" / "metadata.yaml").is_file()
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())[TAG]["engine"] == "direct"
+    # no bag: the metrics and the analysis from the run's columns in memory, kept for a reuse
+    assert not (tmp_path / "run" / "bag").exists()
+    stored = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert stored[TAG]["engine"] == "direct"
+    assert stored["analysis"] == summary["analysis"] and "limited_steps" in summary["analysis"]
+    # the same run keeping its bag: the same metrics, and the bag's analysis is the same
+    kept = run_graph(dataclasses.replace(spec, record=True), tmp_path / "kept", repo)
+    assert (tmp_path / "kept" / "bag" / "metadata.yaml").is_file()
+    assert kept["metrics"] == summary["metrics"]
+    assert grid.run_analysis(kept) == summary["analysis"]
     # a direct run reuses it; the graph never reuses a direct run (it is what the direct
-    # engine is checked against)
+    # engine is checked against); a run that is to keep its bag reuses only one that has it
     assert reusable(tmp_path / "run", spec.key(), "direct") is not None
     assert reusable(tmp_path / "run", spec.key(), "graph") is None
+    assert reusable(tmp_path / "run", spec.key(), "direct", record=True) is None
+    assert reusable(tmp_path / "kept", spec.key(), "direct", record=True) is not None
     again = run_graph(spec, tmp_path / "run", repo, reuse=True)
-    assert again[TAG]["reused"] is True
+    assert again[TAG]["reused"] is True and again["analysis"] == summary["analysis"]
 
 
 def test_a_graph_run_may_be_reused_by_a_direct_one(spec, tmp_path):

@@ -128,7 +128,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     print(f"compare: {scenario_name}, {len(laws)} laws, {duration:g} s each, into {out}",
           flush=True)
     t0 = time.monotonic()
-    results = engine.run_study("compare", args, jobs, repo)
+    results = engine.run_study("compare", args, jobs, repo, bags=True)
     wall = time.monotonic() - t0
     summaries = dict(zip(laws, results, strict=True))
     ok = {law: s for law, s in summaries.items() if s[TAG]["status"] == "ok" and s.get("bag")}

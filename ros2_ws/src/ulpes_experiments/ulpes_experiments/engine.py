@@ -131,7 +131,8 @@ def shutdown() -> None:
 # ----- the task --------------------------------------------------------------------------------
 def execute(job: Job, repo: Path, reuse: bool = False) -> dict:
     """Run one job here (in a Ray worker, or the driver): the graph, then the analysis."""
-    summary = run_graph(job.spec, job.run_dir, repo, job.timeout, job.retries, reuse=reuse)
+    summary = run_graph(job.spec, job.run_dir, repo, job.timeout, job.retries, reuse=reuse,
+                        analyse=job.analyse)
     summary[TAG]["host"] = socket.gethostname()
     try:
         import ray
@@ -143,6 +144,8 @@ def execute(job: Job, repo: Path, reuse: bool = False) -> dict:
 
 
 def with_analysis(job: Job, summary: dict) -> dict:
+    """``summary`` with ``job.analyse`` of its bag (a direct run without one brings its
+    analysis, made on its columns in memory)."""
     if job.analyse is not None and summary.get("bag") and Path(summary["bag"]).exists():
         try:
             summary["analysis"] = job.analyse(summary)
@@ -245,21 +248,23 @@ class _Silent:
 
 def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
              serial: bool = False, stream=None, quiet: bool = False,
-             engine: str | None = None) -> list[dict]:
+             engine: str | None = None, record: bool | None = None) -> list[dict]:
     """Run every job as a Ray task (connect first); the summaries in job order. Reused runs
     (same key, finished) are not submitted. KeyboardInterrupt cancels everything outstanding,
     shuts a local instance down and propagates. ``quiet``: no progress line per run (a study
     that shows its own); the cancellation notice is still written. ``engine``: every job's
-    (``--engine``; None: each job's spec says)."""
+    (``--engine``; None: each job's spec says); ``record``: whether direct runs keep their bags
+    (None: each job's spec says)."""
     import ray
 
-    if engine is not None:
-        jobs = [with_engine(job, engine) for job in jobs]
+    if engine is not None or record is not None:
+        jobs = [with_engine(job, engine or job.spec.engine, record) for job in jobs]
     progress = Progress(study, len(jobs), _Silent() if quiet else stream)
     results: list[dict | None] = [None] * len(jobs)
     todo = []
     for i, job in enumerate(jobs):
-        old = reusable(Path(job.run_dir), job.spec.key(), job.spec.engine) if reuse else None
+        old = (reusable(Path(job.run_dir), job.spec.key(), job.spec.engine, job.spec.record)
+               if reuse else None)
         if old is not None:
             results[i] = with_analysis(job, old)
             progress.finished(results[i], job.name)
@@ -295,11 +300,14 @@ def run_jobs(study: str, jobs: list[Job], repo: Path, reuse: bool = False,
     return results  # type: ignore[return-value]
 
 
-def with_engine(job: Job, engine: str) -> Job:
-    """``job`` run on ``engine`` (one of :data:`ENGINES`)."""
+def with_engine(job: Job, engine: str, record: bool | None = None) -> Job:
+    """``job`` run on ``engine`` (one of :data:`ENGINES`); ``record``: a direct run keeps its
+    bag (None: as the job's spec says)."""
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: one of {', '.join(ENGINES)}")
-    return dataclasses.replace(job, spec=dataclasses.replace(job.spec, engine=engine))
+    record = job.spec.record if record is None else bool(record)
+    return dataclasses.replace(job, spec=dataclasses.replace(job.spec, engine=engine,
+                                                             record=record))
 
 
 def cancel(refs: list, stream=None, grace: float = CANCEL_GRACE) -> None:
@@ -354,6 +362,10 @@ def add_arguments(ap, engine: str = DEFAULT_ENGINE) -> None:
                     help="graph: every run a ROS graph (run_sim); direct: the same models in "
                          "the run's worker with no middleware, the same bag and metrics "
                          f"(ulpes_bringup.direct; refused for real-time mode). Default: {engine}")
+    ap.add_argument("--record", action="store_true",
+                    help="with --engine direct: keep every run's bag, as the graph's runs do "
+                         "(default: none; the metrics and the study's analysis are taken from "
+                         "the run's columns in memory, the same values)")
     ap.add_argument("--reuse", action="store_true",
                     help="keep run folders that finished with exactly the same parameters")
 
@@ -393,9 +405,12 @@ def session(study: str, args, interrupted: str = "nothing written"):
         shutdown()
 
 
-def run_study(study: str, args, jobs: list[Job], repo: Path) -> list[dict]:
+def run_study(study: str, args, jobs: list[Job], repo: Path, bags: bool = False
+              ) -> list[dict]:
     """A study's runs with the command line's engine options (:func:`session`): connect, run,
-    disconnect; Ctrl-C cancels, cleans up and exits 130."""
+    disconnect; Ctrl-C cancels, cleans up and exits 130. ``bags``: the study reads its runs'
+    bags (its figures): direct runs keep them as ``--record`` would."""
     with session(study, args):
         return run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial,
-                        engine=getattr(args, "engine", None))
+                        engine=getattr(args, "engine", None),
+                        record=bags or bool(getattr(args, "record", False)))

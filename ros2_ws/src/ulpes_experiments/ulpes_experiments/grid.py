@@ -102,10 +102,10 @@ def run_analysis(summary: dict) -> dict:
     share of the steps after T_d at the limit per joint, :func:`violations_by_cycle`, the number
     of steps after T_d (``steps_after_Td``) and the funnel's width μ_el + μ_eu per joint there
     (``funnel_width_after_Td``, the median: after T_d the funnels are at their steady μ∞)."""
-    from ulpes_record.bag_reader import Bag
+    from ulpes_record.bag_reader import open_bag
 
     t_d = float((summary.get("metrics") or {}).get("settling_time") or 0.5)
-    bag = Bag(summary["bag"])
+    bag = open_bag(summary["bag"])
     cols = bag.columns([M.INNER, M.INTER, M.REF])  # one pass; bag_extras reuses its columns
     out = M.bag_extras(bag, t_d)
     if all(cols.get(k) for k in (M.INNER, M.INTER, M.REF)):

@@ -251,7 +251,7 @@ def main(argv=None, repo: Path | None = None) -> int:
             keys.append((name, mode))
     print(f"handover: {total} runs of {X.g(args.duration)} s (UPTAC; {', '.join(scenarios)}) "
           f"into {out}", flush=True)
-    summaries = engine.run_study("handover", args, jobs, repo)
+    summaries = engine.run_study("handover", args, jobs, repo, bags=True)
     all_res, runs, figures = {}, {}, []
     for (name, mode), s in zip(keys, summaries, strict=True):
         all_res.setdefault(name, {})

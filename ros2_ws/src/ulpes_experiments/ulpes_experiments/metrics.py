@@ -198,10 +198,10 @@ def aligned(cols: dict) -> dict:
 
 def analyse_bag(bag_path, before: float, after: float) -> dict:
     """:func:`transients` of a bag, plus the CycleReport stamps and durations."""
-    from ulpes_record.bag_reader import Bag
+    from ulpes_record.bag_reader import open_bag
     from ulpes_record.metrics import settling_time
 
-    bag = Bag(bag_path)
+    bag = open_bag(bag_path)
     cols = bag.columns([INNER, INTER, REF, CYCLE])
     data = aligned(cols)
     res = transients(data, before, after, settling_time(bag))

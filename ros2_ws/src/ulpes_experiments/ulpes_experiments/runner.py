@@ -61,6 +61,9 @@ class RunSpec:
     composition: str | None = None
     scenario_name: str = "scenario"
     engine: str = "graph"
+    #: a direct run's bag: kept (True) or not (False: the metrics and the analysis from the
+    #: run's columns in memory); a graph run always records. Not part of the key.
+    record: bool = False
 
     def key_fields(self) -> dict:
         return {"scenario_sha256": content_hash(self.scenario), "overrides": plain(self.overrides),
@@ -168,13 +171,18 @@ def read_summary(run_dir: Path) -> dict:
         return {}
 
 
-def reusable(run_dir: Path, key: str, engine: str = "graph") -> dict | None:
+def reusable(run_dir: Path, key: str, engine: str = "graph", record: bool = False
+             ) -> dict | None:
     """The finished summary in ``run_dir`` if it was made with this key (same parameters), its
     status is final (not timeout/interrupted) and its recording complete; else None. A
-    ``graph`` run reuses only a graph run's folder, a ``direct`` one either."""
+    ``graph`` run reuses only a graph run's folder, a ``direct`` one either; a run that is to
+    keep its bag (``record``) only a folder that has one."""
     old = read_summary(run_dir)
     exp = old.get(TAG) or {}
     if engine == "graph" and exp.get("engine", "graph") != "graph":
+        return None
+    if (engine == "direct" and record and exp.get("status") in ("ok", "diverged")
+            and not (Path(run_dir) / "bag").is_dir()):
         return None
     if (exp.get("key") == key and exp.get("status") in ("ok", "diverged", "failed")
             and exp.get("recording_complete")):
@@ -185,20 +193,23 @@ def reusable(run_dir: Path, key: str, engine: str = "graph") -> dict | None:
 
 # ----- running --------------------------------------------------------------------------------
 def run_graph(spec: RunSpec, run_dir: Path, repo: Path, timeout: float | None = None,
-              retries: int = 2, reuse: bool = False) -> dict:
+              retries: int = 2, reuse: bool = False, analyse=None) -> dict:
     """Run ``spec`` on its engine into ``run_dir`` (replacing what is there, unless ``reuse``
     finds the same run finished). Returns run_sim's summary plus ``experiment`` = {status,
     reason, key, the spec's fields, engine, wall_time (last attempt), wall_time_total, attempts,
-    returncode, recording_complete, reused}; also written to ``run_dir/summary.json``."""
+    returncode, recording_complete, reused}; also written to ``run_dir/summary.json``.
+    ``analyse(summary)``: a direct run without a bag is analysed here, on its columns in memory
+    (``summary["analysis"]``, or ``analysis_error``; kept in summary.json for a reuse); a run
+    with a bag is analysed by the caller, where the bag is."""
     run_dir = Path(run_dir).resolve()
     key = spec.key()
     if reuse:
-        old = reusable(run_dir, key, spec.engine)
+        old = reusable(run_dir, key, spec.engine, spec.record)
         if old is not None:
             return old
     total = 0.0
     for attempt in range(1, retries + 2):
-        summary = _run_once(spec, key, run_dir, Path(repo), timeout)
+        summary = _run_once(spec, key, run_dir, Path(repo), timeout, analyse)
         exp = summary[TAG]
         total += exp["wall_time"]
         exp["attempts"], exp["wall_time_total"] = attempt, round(total, 1)
@@ -230,7 +241,8 @@ def _child_setup() -> None:
         signal.signal(sig, signal.SIG_DFL)
 
 
-def _run_once(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout) -> dict:
+def _run_once(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout, analyse=None
+              ) -> dict:
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
@@ -238,7 +250,7 @@ def _run_once(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout) -> di
     cmd = spec.argv(scen_file, run_dir, repo)
     timeout = timeout if timeout is not None else default_timeout(spec.duration)
     if spec.engine == "direct":
-        return _run_direct(spec, key, run_dir, repo, timeout, cmd[2:])
+        return _run_direct(spec, key, run_dir, repo, timeout, cmd[2:], analyse)
     env = dict(os.environ)
     env.pop("RAY_ADDRESS", None)
     t0 = time.monotonic()
@@ -275,19 +287,23 @@ def _tagged(spec: RunSpec, key: str, run_dir: Path, code, wall: float, status: s
 
 
 def _run_direct(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout: float,
-                options: list[str]) -> dict:
-    """``spec`` by the direct engine, in this process, with run_sim's options: what run_sim
-    would print goes to ``run_sim.out``. Ctrl-C (or Ray's cancel) ends the run, then
-    propagates."""
+                options: list[str], analyse=None) -> dict:
+    """``spec`` by the direct engine, in this process, with run_sim's options (and
+    ``--no-record`` unless ``spec.record``): what run_sim would print goes to ``run_sim.out``.
+    Without a bag, ``analyse`` runs on the run's columns here. Ctrl-C (or Ray's cancel) ends the
+    run, then propagates."""
     import contextlib
 
     from ulpes_bringup import direct
 
+    if not spec.record:
+        options = [*options, "--no-record"]
     t0 = time.monotonic()
+    columns = None
     with open(run_dir / "run_sim.out", "w") as out, contextlib.redirect_stdout(out), \
             contextlib.redirect_stderr(out):
         try:
-            code: Any = direct.main(options, repo=repo, deadline=t0 + timeout)
+            code, columns = direct.run_folder(options, repo=repo, deadline=t0 + timeout)
         except SystemExit as exc:  # run_sim's own usage error: a failed run, not a dead task
             code = exc.code if isinstance(exc.code, int) else 2
     if code == 130:
@@ -295,6 +311,11 @@ def _run_direct(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout: flo
     wall = time.monotonic() - t0
     summary = read_summary(run_dir)
     status, reason = classify(code, summary, "", _read(run_dir / "run_sim.out"))
+    if columns is not None and analyse is not None and summary.get("metrics"):
+        try:
+            summary["analysis"] = analyse(dict(summary, bag=columns))
+        except Exception as exc:  # as for a bag: a failing analysis must not stop the study
+            summary["analysis_error"] = f"{type(exc).__name__}: {exc}"
     return _tagged(spec, key, run_dir, code, wall, status, reason, summary)
 
 

@@ -423,7 +423,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     t0 = time.monotonic()
     jobs = jobs_for(points, load_scenario("case1", repo / "scenarios"), out, args.duration,
                     args.seed, args.composition)
-    summaries = engine.run_study("sweep", args, jobs, repo)
+    summaries = engine.run_study("sweep", args, jobs, repo, bags=True)
     results = [point_result(pt, s) for pt, s in zip(points, summaries, strict=True)]
     wall = time.monotonic() - t0
     write_results(results, args, argv, laws, jr_values, alpha_values, eps_values, offsets, out,

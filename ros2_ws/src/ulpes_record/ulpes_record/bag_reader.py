@@ -154,6 +154,30 @@ def parse_params_file(text: str) -> dict[str, dict[str, Any]]:
     return out
 
 
+def lookup_parameter(params: dict[str, dict[str, Any]], node: str, name: str,
+                     default: Any = None) -> Any:
+    """A node's parameter in a parsed parameter file: its section, then ``/**``, else default."""
+    for section in (node, "*"):
+        if name in params.get(section, {}):
+            return params[section][name]
+    return default
+
+
+def run_info_of(metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
+    """The run metadata (``ulpes_sim.run``) of a bag's metadata records: the recorder's keys,
+    then the run_info JSON."""
+    raw = dict(metadata.get(RUN_METADATA, {}))
+    text = raw.pop("run_info", "")
+    out: dict[str, Any] = dict(raw)
+    try:
+        extra = json.loads(text) if text else {}
+    except ValueError:
+        extra = {}
+    if isinstance(extra, dict):
+        out.update(extra)
+    return out
+
+
 def _is_time(obj: Any) -> bool:
     slots = getattr(obj, "__slots__", None)
     return slots is not None and tuple(slots) == ("sec", "nanosec")
@@ -945,16 +969,7 @@ class Bag:
     @property
     def run_info(self) -> dict[str, Any]:
         """The run metadata (``ulpes_sim.run``): the recorder's keys, then the run_info JSON."""
-        raw = dict(self.metadata_records.get(RUN_METADATA, {}))
-        text = raw.pop("run_info", "")
-        out: dict[str, Any] = dict(raw)
-        try:
-            extra = json.loads(text) if text else {}
-        except ValueError:
-            extra = {}
-        if isinstance(extra, dict):
-            out.update(extra)
-        return out
+        return run_info_of(self.metadata_records)
 
     @property
     def recording_info(self) -> dict[str, str]:
@@ -979,11 +994,7 @@ class Bag:
     def parameter(self, node: str, name: str, default: Any = None) -> Any:
         """A node's parameter from the stored scenario (node section, then ``/**``), or default."""
         self.scenario_parameters  # noqa: B018 (parsed once)
-        params = self._scenario_parameters
-        for section in (node, "*"):
-            if name in params.get(section, {}):
-                return params[section][name]
-        return default
+        return lookup_parameter(self._scenario_parameters, node, name, default)
 
     @property
     def scenario_name(self) -> str:
@@ -1298,8 +1309,12 @@ class Bag:
 
 
 
-def open_bag(path: str | Path) -> Bag:
-    return path if isinstance(path, Bag) else Bag(path)
+def open_bag(path) -> Bag:
+    """``path`` opened as a :class:`Bag`; a Bag, or a run held in memory
+    (``run_columns.RunColumns``), as it is."""
+    if isinstance(path, (str, os.PathLike)):
+        return Bag(path)
+    return path
 
 
 def read_columns(path: str | Path | Bag, topics: Iterable[str] | None = None

@@ -19,8 +19,9 @@ from ulpes_control.laws.base import (
     load_laws,
     make_law,
     register_law,
+    registry_scope,
 )
 
 __all__ = ["CONTEXT_PARAMS", "ENTRY_POINT_GROUP", "load_laws", "ControlLaw", "LawContext",
            "LawInputs", "LawOutput", "Tunable", "all_law_params", "available_laws", "law_class",
-           "make_law", "register_law"]
+           "make_law", "register_law", "registry_scope"]

@@ -31,6 +31,7 @@ tau_c; the inner loop saturates it (2.4) and runs the auxiliary system (3.13).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from collections.abc import Mapping
@@ -318,6 +319,31 @@ def load_laws(modules=()) -> None:
             raise ParameterError("laws.modules", entry, "importable modules or .py files that "
                                  f"register laws ({type(exc).__name__}: {exc})") from None
         _loaded_modules[entry] = module
+
+
+@contextlib.contextmanager
+def registry_scope():
+    """The laws and law modules loaded in the block are forgotten after it: a process that runs
+    one run after another (a study's warm worker) gives each run the laws a fresh process
+    would, a plug-in of one run is not there for the next, and a plug-in file edited between
+    two runs is imported again. The entry-point group's laws are loaded first and kept."""
+    import sys
+
+    load_entry_point_laws()
+    registry, modules = dict(_REGISTRY), dict(_loaded_modules)
+    imported = set(sys.modules)
+    try:
+        yield
+    finally:
+        _REGISTRY.clear()
+        _REGISTRY.update(registry)
+        for entry, module in list(_loaded_modules.items()):
+            if entry not in modules:
+                name = getattr(module, "__name__", "")
+                if name not in imported:
+                    sys.modules.pop(name, None)
+        _loaded_modules.clear()
+        _loaded_modules.update(modules)
 
 
 def available_laws() -> tuple[str, ...]:
