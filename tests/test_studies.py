@@ -44,7 +44,9 @@ def test_montecarlo_on_local_ray_writes_results_and_reuses_by_key(tmp_path):
     assert st["worst"] == max(e0[0], e1[0])
     assert "UPTAC median" in (out / "results.md").read_text()
     assert (out / "boxplots.png").stat().st_size > 10_000
-    assert (out / "runs" / "uptac" / "seed1" / "bag" / "metadata.yaml").is_file()
+    # the direct engine's runs keep no bag: the analysis comes from the run's columns
+    assert not (out / "runs" / "uptac" / "seed1" / "bag").exists()
+    assert "max_ratio_after_Td" in res["runs"][1]["summary"]["analysis"]
     # same parameters: nothing runs again; another duration is another run (not run here)
     code, log = _study("montecarlo.py", "--laws", "uptac", "--seeds", 2, "--duration", 1,
                        "--out", out, "--reuse")

@@ -1,9 +1,11 @@
 """The tuner on a local Ray instance, headless: a study of 2 laws × 3 trials of 1 s runs that is
 interrupted with Ctrl-C (no process left), resumed with --resume (the same trials as one never
 interrupted), writes every output and whose overlays run_sim takes as they are; and a study whose
-every trial diverges, which still finishes with a clear table."""
+every trial diverges, which still finishes with a clear table; a study killed (SIGKILL) and
+resumed from Optuna's storage, and one in SQLite."""
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -11,7 +13,7 @@ import time
 import pytest
 
 from conftest import REPO
-from test_studies import _study, ctrl_c
+from test_studies import _alive, _descendants, _study, ctrl_c
 
 pytestmark = pytest.mark.integration
 TUNE = [sys.executable, str(REPO / "scripts" / "tune.py")]
@@ -94,3 +96,113 @@ def test_a_study_whose_every_trial_fails_finishes_with_a_clear_table(tmp_path):
     assert "none: no trial finished ok" in md and "not run: no trial finished ok" in md
     assert md.count("| diverged |") == 2
     assert not (out / "uptac.yaml").exists() and (out / "convergence.png").is_file()
+
+
+# The storage's tests: one law, 0.2 s runs on the direct engine (T_d 0.1 s so that the objective
+# scores the steps after it), no held-out runs
+TINY = ["--scenario", "case1", "--laws", "uptac", "--duration", "0.2", "--set",
+        "inner_loop.funnel.predefined_time=0.1", "--set", "inner_loop.shifting.time=0.1",
+        "--holdout-seeds", "0", "--engine", "direct"]
+
+
+def _stored(url: str, law: str = "uptac") -> list:
+    """The trials of ``law``'s study in the tuner's storage (none before the tuner made it)."""
+    import optuna
+
+    from ulpes_experiments import tune
+
+    if "://" not in url and not os.path.exists(url):
+        return []
+    try:
+        return optuna.load_study(study_name=tune.study_name(law),
+                                 storage=tune.open_storage(url)).trials
+    except KeyError:
+        return []
+
+
+def _reap(pids, timeout: float = 10.0) -> None:
+    """Kill what is left of the processes a killed study had started (Ray's follow their driver,
+    some only after many seconds) and wait until they are gone."""
+    for p in pids:
+        if _alive(p):
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids)
+
+
+def _asked_batch(trials, told: int, batch: int = 2) -> bool:
+    """At least ``told`` trials told and a whole batch asked, its points stored (its runs run)."""
+    running = [t for t in trials if t.state.name == "RUNNING"]
+    return (sum(t.state.name == "COMPLETE" for t in trials) >= told and len(running) == batch
+            and all(len(t.params) == 3 for t in running))
+
+
+def test_a_killed_study_is_resumed_from_optunas_storage(tmp_path, processes):
+    """SIGKILL while a batch runs, once 2 trials are told: --resume keeps the told trials, runs
+    the RUNNING ones again with their points (one killed before its point was stored whole:
+    FAIL), finishes to --trials and writes the report from the storage; a resume with another
+    configuration is refused."""
+    out = tmp_path / "tune"
+    log = str(out / "optuna.log")
+    env = dict(os.environ)
+    env.pop("RAY_ADDRESS", None)
+    study = processes.start(TUNE + TINY + ["--trials", "8", "--out", str(out)], env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and study.poll() is None and not _asked_batch(
+            _stored(log), told=2):
+        time.sleep(0.05)
+    seen = _descendants(study.pid)
+    os.kill(study.pid, signal.SIGKILL)
+    study.wait(timeout=10)
+    _reap(seen)
+    trials = _stored(log)
+    told = {t.number: (t.params, t.value) for t in trials if t.state.name == "COMPLETE"}
+    assert 2 <= len(told) < 8, study.stdout.read()
+    running = {t.number: t.params for t in trials if t.state.name == "RUNNING"}
+    assert running, "killed between two batches"  # the poll saw a batch running
+    # the kill can still land after the batch, in the next ask (a few ms): that trial fails
+    lost = {n for n, params in running.items() if len(params) < 3}
+
+    code, text = _study("tune.py", *TINY, "--trials", "8", "--out", out, "--resume")
+    assert code == 0, text
+    assert "resumed from" in text and "tune uptac: 8/8 trials" in text
+    after = _stored(log)
+    assert [t.number for t in after] == list(range(8 + len(lost)))
+    assert {t.number for t in after if t.state.name == "FAIL"} == lost
+    ok = [t for t in after if t.state.name == "COMPLETE"]
+    assert len(ok) == 8 and all(after[n].params == p for n, p in running.items() if n not in lost)
+    assert {n: (after[n].params, after[n].value) for n in told} == told
+    res = json.loads((out / "results.json").read_text())
+    assert res["status"] == "finished" and res["storage"]["studies"] == {"uptac": "tune-uptac"}
+    assert [(t["number"], t["params"], t["score"]) for t in res["trials"]] == [
+        (t.number, t.params, t.value) for t in ok]
+    assert [t["paper"] for t in res["trials"]] == [True] + [False] * 7
+    assert all(t.user_attrs["per_seed"][0]["run_folder"] == f"runs/uptac/trial{t.number:03d}/seed0"
+               for t in ok)
+    md = (out / "results.md").read_text()
+    assert "## Tuned gains" in md and "## Every trial" in md and "optuna-dashboard " in md
+    assert md.count("\n| UPTAC | ") == 1 + 8  # the tuned gains' row, one per trial
+    code, text = _study("tune.py", *TINY, "--trials", "8", "--duration", "0.3", "--out", out,
+                        "--resume")
+    assert code == 2 and "cannot resume" in text and "duration" in text, text
+
+
+def test_a_study_in_sqlite_and_a_second_one_refused(tmp_path):
+    url = f"sqlite:///{tmp_path / 'studies.db'}"
+    code, text = _study("tune.py", *TINY, "--trials", "2", "--storage", url, "--out",
+                        tmp_path / "a")
+    assert code == 0, text
+    trials = _stored(url)
+    assert [(t.number, t.state.name) for t in trials] == [(0, "COMPLETE"), (1, "COMPLETE")]
+    assert all(t.user_attrs["status"] == "ok" and t.user_attrs["seeds"] == [0] for t in trials)
+    res = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert [t["score"] for t in res["trials"]] == [t.value for t in trials]
+    assert not (tmp_path / "a" / "optuna.log").exists()
+    code, text = _study("tune.py", *TINY, "--trials", "2", "--storage", url, "--out",
+                        tmp_path / "b")
+    assert code == 2 and "already holds the study tune-uptac" in text, text

@@ -529,10 +529,11 @@ def _drop(data: bytes) -> None:
 
 @contextlib.contextmanager
 def no_cyclic_gc():
-    """No cyclic garbage collection in the block (a run): the models make no reference cycles
-    (about 10 objects collected over a 40 s run), while the collector's passes over what a run
-    keeps (its outputs, 40 001 per topic without a recording) cost ~0.6 s of a 40 s Case-3
-    run's 5 s. Reference counting still frees everything else as it goes."""
+    """No cyclic garbage collection in the block (a run, its summary): the models make no
+    reference cycles (about 10 objects collected over a 40 s run), while the collector's passes
+    over what a run keeps (its outputs, 40 001 per topic without a recording) cost ~0.6 s of a
+    40 s Case-3 run's 5 s. Reference counting still frees everything else as it goes. Nested
+    blocks leave it to the outermost to turn collection back on."""
     collecting = gc.isenabled()
     gc.disable()
     try:
@@ -600,10 +601,11 @@ def main(argv=None, repo: Path | None = None, deadline: float | None = None):
 
 def run_folder(argv=None, repo: Path | None = None, deadline: float | None = None):
     """:func:`_run_folder` (below), leaving no law behind: a process that makes one run after
-    another (a study's warm worker) gives each the laws a fresh process would."""
+    another (a study's warm worker) gives each the laws a fresh process would. No cyclic
+    garbage collection until it returns (:func:`no_cyclic_gc`)."""
     from ulpes_control.laws import registry_scope
 
-    with registry_scope():
+    with registry_scope(), no_cyclic_gc():
         return _run_folder(argv, repo, deadline)
 
 

@@ -11,8 +11,9 @@ reader. The visual topics are counted, not made: no column of theirs is read wit
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from itertools import chain
-from operator import attrgetter
+from operator import attrgetter, itemgetter
 
 import numpy as np
 
@@ -24,39 +25,63 @@ def _time(ns: list[int]) -> np.ndarray:
     return np.array(ns, dtype=np.int64) / 1e9
 
 
-def _text(value: str, n: int) -> np.ndarray:
-    out = np.empty(n, dtype=object)
-    out.fill(value)
-    return out
+def _constant(value: str, n: int):
+    def build() -> np.ndarray:
+        out = np.empty(n, dtype=object)
+        out.fill(value)
+        return out
+    return build
 
 
-def _pair_columns(rows, fields: tuple[str, ...], n: int) -> dict[str, np.ndarray]:
-    """``{field[0]: ..., field[1]: ...}`` of ``n`` rows, each a tuple of one pair per field:
-    one pass over all of them (a 40 s run has 40 001 rows a topic)."""
-    flat = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), np.float64,
-                       2 * len(fields) * n).reshape(n, len(fields), 2)
-    out = {}
-    for k, field in enumerate(fields):
-        out[f"{field}[0]"], out[f"{field}[1]"] = flat[:, k, 0].copy(), flat[:, k, 1].copy()
-    return out
+def _stamped(ns: list[int]) -> dict:
+    """The builders of a stamped topic's first columns (log time = header stamp)."""
+    return {"log_time": lambda: _time(ns), "header.stamp": lambda: _time(ns),
+            "header.frame_id": _constant("", len(ns))}
 
 
-#: The pair fields of the models' outputs, in the order of their messages' columns.
-_REFERENCE_PAIRS = ("endpoint_desired", "position", "velocity", "acceleration", "assist_torque")
-_INNER_PAIRS = ("reference_position", "reference_velocity", "reference_acceleration",
-                "tracking_error", "funnel_lower", "funnel_upper", "auxiliary", "lumped_estimate",
-                "adaptive_estimate", "torque_unsaturated", "torque_saturated")
-_INTERACTION_PAIRS = ("assist_torque", "muscle_torque", "tremor_torque", "endpoint",
-                      "motor_torque")
+def _pair_builders(name: str, items: list, get, suffixes=("[0]", "[1]"), dtype=np.float64
+                   ) -> dict:
+    """The builders of ``name[0]`` and ``name[1]`` (or the other ``suffixes``) of ``get(item)``,
+    a pair per item: both made in one pass when either is first read."""
+    made: list[np.ndarray] = []
+
+    def build(which: int) -> np.ndarray:
+        if not made:
+            flat = np.fromiter(chain.from_iterable(map(get, items)), dtype, 2 * len(items))
+            made.extend((flat[0::2].copy(), flat[1::2].copy()))
+        return made[which]
+
+    return {name + suffixes[0]: lambda: build(0), name + suffixes[1]: lambda: build(1)}
 
 
 def _floats(items: list, field: str) -> np.ndarray:
     return np.fromiter(map(attrgetter(field), items), np.float64, len(items))
 
 
-def _stamped(ns: list[int]) -> dict:
-    t = _time(ns)
-    return {"log_time": t, "header.stamp": t.copy(), "header.frame_id": _text("", len(ns))}
+class LazyColumns(Mapping):
+    """A topic's columns (read-only arrays, in its bag's order), each made by its builder when
+    first read, then kept."""
+
+    def __init__(self, builders: dict):
+        self._builders = builders
+        self._made: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        column = self._made.get(name)
+        if column is None:
+            column = self._builders[name]()
+            column.flags.writeable = False
+            self._made[name] = column
+        return column
+
+    def __contains__(self, name) -> bool:
+        return name in self._builders
+
+    def __iter__(self):
+        return iter(self._builders)
+
+    def __len__(self) -> int:
+        return len(self._builders)
 
 
 class ColumnsOut:
@@ -123,68 +148,67 @@ class ColumnsOut:
             level, "ulpes_sim: plant", "lock-step", "pybullet", values)])))
 
     # ----- the columns ----------------------------------------------------------------------
-    def _per_step_columns(self) -> dict[str, dict]:
+    def _per_step_columns(self) -> dict[str, LazyColumns]:
+        """Per per-step topic, its columns in its bag's order, each made when first read (a
+        study reads the tracking error, funnels and torques, not every field: about half the
+        work of making them all)."""
         T = topics
-        out: dict[str, dict] = {}
+        out: dict[str, LazyColumns] = {}
         ns = [s[0] for s in self._states]
-        out[T.CLOCK] = {"log_time": _time(ns), "clock": _time(ns)}
-        for topic, names, which in ((T.EXO_JOINT_STATES, T.EXO_JOINT_NAMES, "exo"),
-                                    (T.PATIENT_JOINT_STATES, T.PATIENT_JOINT_NAMES, "patient")):
-            i = 2 if which == "exo" else 4  # PlantMeasurement's position, then velocity
-            effort = 2 if which == "exo" else 3  # applied motor or muscle torque
-            pairs = _pair_columns(((s[1][i], s[1][i + 1], s[effort]) for s in self._states),
-                                  ("position", "velocity", "effort"), len(ns))
+        out[T.CLOCK] = LazyColumns({"log_time": lambda: _time(ns), "clock": lambda: _time(ns)})
+        m = [s[1] for s in self._states]
+        # PlantMeasurement's position (i) and velocity (i + 1); the applied torque (effort)
+        for topic, names, i, effort in ((T.EXO_JOINT_STATES, T.EXO_JOINT_NAMES, 2, 2),
+                                        (T.PATIENT_JOINT_STATES, T.PATIENT_JOINT_NAMES, 4, 3)):
             cols = _stamped(ns)
-            cols["name[0]"], cols["name[1]"] = _text(names[0], len(ns)), _text(names[1], len(ns))
-            cols.update(pairs)
-            out[topic] = cols
+            cols["name[0]"] = _constant(names[0], len(ns))
+            cols["name[1]"] = _constant(names[1], len(ns))
+            cols.update(_pair_builders("position", m, itemgetter(i)))
+            cols.update(_pair_builders("velocity", m, itemgetter(i + 1)))
+            cols.update(_pair_builders("effort", self._states, itemgetter(effort)))
+            out[topic] = LazyColumns(cols)
 
-        ns = [r[0] for r in self._references]
         a = [r[1] for r in self._references]
-        cols = _stamped(ns)
-        cols["cycle"] = np.fromiter(map(attrgetter("cycle"), a), np.int64, len(a))
-        cols["cycle_duration"] = _floats(a, "cycle_duration")
-        cols["cycle_time"] = _floats(a, "cycle_time")
-        pairs = _pair_columns(map(attrgetter(*_REFERENCE_PAIRS), a), _REFERENCE_PAIRS, len(a))
-        cols["endpoint_desired.x"] = pairs.pop("endpoint_desired[0]")
-        cols["endpoint_desired.y"] = pairs.pop("endpoint_desired[1]")
-        cols["endpoint_desired.z"] = np.zeros(len(a))
-        cols.update(pairs)
-        out[T.ASSIST_REFERENCE] = cols
+        cols = _stamped([r[0] for r in self._references])
+        cols["cycle"] = lambda: np.fromiter(map(attrgetter("cycle"), a), np.int64, len(a))
+        cols["cycle_duration"] = lambda: _floats(a, "cycle_duration")
+        cols["cycle_time"] = lambda: _floats(a, "cycle_time")
+        cols.update(_pair_builders("endpoint_desired", a, attrgetter("endpoint_desired"),
+                                   (".x", ".y")))
+        cols["endpoint_desired.z"] = lambda: np.zeros(len(a))
+        for field in ("position", "velocity", "acceleration", "assist_torque"):
+            cols.update(_pair_builders(field, a, attrgetter(field)))
+        out[T.ASSIST_REFERENCE] = LazyColumns(cols)
 
-        ns = [r[0] for r in self._inner]
+        ns_inner = [r[0] for r in self._inner]
         o = [r[1] for r in self._inner]
-        pairs = _pair_columns(map(attrgetter(*_INNER_PAIRS), o), _INNER_PAIRS, len(o))
-        command = _stamped(ns)
-        command["effort[0]"] = pairs["torque_saturated[0]"].copy()
-        command["effort[1]"] = pairs["torque_saturated[1]"].copy()
-        out[T.TORQUE_COMMAND] = command
-        cols = _stamped(ns)
-        cols["law"] = np.array([x.law for x in o], dtype=object)
-        for name in _INNER_PAIRS[:6]:
-            cols[f"{name}[0]"], cols[f"{name}[1]"] = pairs[f"{name}[0]"], pairs[f"{name}[1]"]
-        cols["shifting"] = _floats(o, "shifting")
-        cols.update((k, v) for k, v in pairs.items() if k not in cols)
-        violation = np.fromiter(chain.from_iterable(map(attrgetter("funnel_violation"), o)),
-                                bool, 2 * len(o))
-        cols["funnel_violation[0]"] = violation[0::2].copy()
-        cols["funnel_violation[1]"] = violation[1::2].copy()
-        out[T.INNER_STATE] = cols
+        command = _stamped(ns_inner)
+        command.update(_pair_builders("effort", o, attrgetter("torque_saturated")))
+        out[T.TORQUE_COMMAND] = LazyColumns(command)
+        cols = _stamped(ns_inner)
+        cols["law"] = lambda: np.array([x.law for x in o], dtype=object)
+        for field in ("reference_position", "reference_velocity", "reference_acceleration",
+                      "tracking_error", "funnel_lower", "funnel_upper"):
+            cols.update(_pair_builders(field, o, attrgetter(field)))
+        cols["shifting"] = lambda: _floats(o, "shifting")
+        for field in ("auxiliary", "lumped_estimate", "adaptive_estimate", "torque_unsaturated",
+                      "torque_saturated"):
+            cols.update(_pair_builders(field, o, attrgetter(field)))
+        cols.update(_pair_builders("funnel_violation", o, attrgetter("funnel_violation"),
+                                   dtype=bool))
+        out[T.INNER_STATE] = LazyColumns(cols)
 
-        ns = [r[0] for r in self._interactions]
         rec = [r[1] for r in self._interactions]
-        pairs = _pair_columns(map(attrgetter(*_INTERACTION_PAIRS), rec), _INTERACTION_PAIRS,
-                              len(rec))
-        cols = _stamped(ns)
-        for name in _INTERACTION_PAIRS[:3]:
-            cols[f"{name}[0]"], cols[f"{name}[1]"] = pairs[f"{name}[0]"], pairs[f"{name}[1]"]
-        cols["endpoint.x"], cols["endpoint.y"] = pairs["endpoint[0]"], pairs["endpoint[1]"]
-        cols["endpoint.z"] = np.zeros(len(rec))
-        cols["motor_torque[0]"], cols["motor_torque[1]"] = (pairs["motor_torque[0]"],
-                                                            pairs["motor_torque[1]"])
-        cols["movement_capability"] = _floats(rec, "movement_capability")
-        cols["command_accepted"] = np.fromiter((r[2] for r in self._interactions), bool, len(rec))
-        out[T.INTERACTION] = cols
+        cols = _stamped([r[0] for r in self._interactions])
+        for field in ("assist_torque", "muscle_torque", "tremor_torque"):
+            cols.update(_pair_builders(field, rec, attrgetter(field)))
+        cols.update(_pair_builders("endpoint", rec, attrgetter("endpoint"), (".x", ".y")))
+        cols["endpoint.z"] = lambda: np.zeros(len(rec))
+        cols.update(_pair_builders("motor_torque", rec, attrgetter("motor_torque")))
+        cols["movement_capability"] = lambda: _floats(rec, "movement_capability")
+        accepted = [r[2] for r in self._interactions]
+        cols["command_accepted"] = lambda: np.array(accepted, dtype=bool)
+        out[T.INTERACTION] = LazyColumns(cols)
         return out
 
     def run_columns(self, run_info: dict, scenario_yaml: str | None, engine_info: dict):

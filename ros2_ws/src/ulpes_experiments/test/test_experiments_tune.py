@@ -1,6 +1,7 @@
 """The tuner's pure parts (no ROS, no runs): the search space from the laws' declarations, the
 objective on fixed summaries (failed and diverged runs too), trial records, the overlay and
-run_sim's check of it, the resume bookkeeping and the replay of a study, the set-up checks."""
+run_sim's check of it, the resume bookkeeping, a study in Optuna's storage stopped and resumed
+(its runs faked), the set-up checks."""
 import io
 import json
 import math
@@ -139,19 +140,6 @@ def test_the_overlay_passes_run_sims_check(law, tmp_path, scenarios_dir):
 
 
 # ----- resume bookkeeping -----------------------------------------------------------------------
-def test_batches_best_and_finished_trials():
-    assert tune.batches([1, 2, 3, 4, 5], 2) == [[1, 2], [3, 4], [5]]
-    assert tune.batches([], 3) == []
-    trials = [{"law": "ipd", "number": 1, "status": "ok", "score": 0.2},
-              {"law": "uptac", "number": 0, "status": "ok", "score": 0.01},
-              {"law": "ipd", "number": 0, "status": "ok", "score": 0.2},
-              {"law": "ipd", "number": 2, "status": "failed", "score": O.FAILED_SCORE}]
-    rec = {"trials": trials}
-    assert [t["number"] for t in tune.finished_trials(rec, "ipd")] == [0, 1, 2]
-    assert tune.best_trial(tune.finished_trials(rec, "ipd"))["number"] == 0  # tie: first
-    assert tune.best_trial([trials[3]]) is None
-
-
 def test_resume_refuses_another_study():
     cfg = {"scenario": "case3", "scenario_sha256": "a", "sets": [], "duration": 40.0,
            "seeds": [0, 1], "objective": "funnel", "sampler_seed": 0,
@@ -174,59 +162,175 @@ def test_save_is_atomic(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
 
 
-def _toy_study(record, law, trials, batch, space, stop_after=None, startup=None):
-    """tune_law's loop with a toy function instead of runs: ask a batch, tell in order."""
-    dists = tune.distributions(space)
-    study = tune.make_study(0, startup or tune.startup_trials(trials))
-    study.enqueue_trial({d.key: d.low * 2.0 for d in space})
-    done = tune.finished_trials(record, law)
-    if done:
-        assert tune.replay(study, done, dists, batch)
-    while len(done) < trials:
-        if stop_after is not None and len(done) >= stop_after:
-            return record  # "interrupted" between batches
-        asked = [study.ask(dict(dists)) for _ in range(min(batch, trials - len(done)))]
-        recs = []
-        for t in asked:
-            score = sum((math.log10(v) - 0.5) ** 2 for v in t.params.values())
-            recs.append({"law": law, "number": t.number, "params": dict(t.params),
-                         "score": score, "status": "ok"})
-        for t, r in zip(asked, recs, strict=True):
-            study.tell(t, r["score"])
-        record["trials"].extend(recs)
-        done.extend(recs)
-    return record
+def test_finished_best_and_merged_trials():
+    trials = [{"law": "ipd", "number": 1, "status": "ok", "score": 0.2},
+              {"law": "uptac", "number": 0, "status": "ok", "score": 0.01},
+              {"law": "ipd", "number": 0, "status": "ok", "score": 0.2},
+              {"law": "ipd", "number": 2, "status": "failed", "score": O.FAILED_SCORE}]
+    rec = {"trials": trials}
+    assert [t["number"] for t in tune.finished_trials(rec, "ipd")] == [0, 1, 2]
+    assert tune.best_trial(tune.finished_trials(rec, "ipd"))["number"] == 0  # tie: first
+    assert tune.best_trial([trials[3]]) is None
+    # a law's trials replaced where they were, the others' order kept
+    merged = tune.merge_trials(trials[1:2] + [trials[0]], "ipd", [{"law": "ipd", "number": 5}])
+    assert [(t["law"], t["number"]) for t in merged] == [("uptac", 0), ("ipd", 5)]
+    assert tune.merge_trials(trials[1:2], "ipd", [trials[0]]) == [trials[1], trials[0]]
 
 
-def test_a_resumed_study_is_the_uninterrupted_one(tmp_path):
-    """Re-telling the finished trials (asked again in their batches) and going on gives the
-    same trials as a study that was never interrupted."""
-    space = tune.search_space("ipd")
-    whole = _toy_study(tune.new_record({}), "ipd", 9, 2, space)
-    part = _toy_study(tune.new_record({}), "ipd", 9, 2, space, stop_after=4)
-    assert len(part["trials"]) == 4
-    path = tmp_path / "results.json"
-    tune.save(part, path)
-    resumed = _toy_study(json.loads(path.read_text()), "ipd", 9, 2, space)
-    assert [t["params"] for t in resumed["trials"]] == [t["params"] for t in whole["trials"]]
-    assert whole["trials"][0]["params"] == {"ipd.kp": 20.0, "ipd.kd": 2.0}  # the enqueued one
-    assert len({json.dumps(t["params"]) for t in whole["trials"]}) == 9
-    # --resume with more trials: the recorded start-up count keeps the sampler the same
-    longer = _toy_study(json.loads(path.read_text()), "ipd", 12, 2, space,
-                        startup=tune.startup_trials(9))
-    assert [t["params"] for t in longer["trials"][:9]] == [t["params"] for t in whole["trials"]]
-    assert len(longer["trials"]) == 12
+def test_the_storage_url_and_the_studies_names(tmp_path):
+    assert tune.storage_url(None, tmp_path) == str(tmp_path / "optuna.log")
+    assert tune.storage_url("sqlite:///rel.db", tmp_path) == "sqlite:///rel.db"
+    assert tune.storage_url("j.log", tmp_path) == str(Path("j.log").resolve())
+    assert tune.study_name("uptac") == "tune-uptac"
+    with pytest.raises(ValueError, match="--storage nosuchdb://x"):
+        tune.open_storage("nosuchdb://x")
 
 
-def test_a_replay_that_differs_is_detected_and_rebuilt():
+@pytest.mark.parametrize("kind", ["journal", "sqlite"])
+def test_a_told_trial_is_its_entry_in_the_storage(kind, tmp_path):
+    """What results.json says of a trial is in the storage once it is told (a diverged one too:
+    COMPLETE with its worst score), and read back from another storage object (a new process)
+    it is the same entry."""
+    url = (str(tmp_path / "optuna.log") if kind == "journal"
+           else f"sqlite:///{tmp_path / 'optuna.db'}")
     space = tune.search_space("ipd")
     dists = tune.distributions(space)
-    done = [{"law": "ipd", "number": 0, "params": {"ipd.kp": 11.0, "ipd.kd": 2.0},
-             "score": 0.3, "status": "ok"}]
-    assert not tune.replay(tune.make_study(0, 2), done, dists, 1)
-    study = tune.rebuild(0, 2, done, dists)
-    assert len(study.trials) == 1 and study.best_value == 0.3
-    assert study.ask(dict(dists)).number == 1
+    study = tune.open_study(tune.open_storage(url), "ipd", {"config": {"a": 1}})
+    obj = O.objective("funnel")
+    recs = []
+    for status in ("ok", "diverged"):
+        t = tune.ask(study, dists, 0, 2)
+        s = _summary(status=status, reason="at t = 1 s" if status != "ok" else "")
+        s["run_folder"] = str(tmp_path / "runs" / "ipd" / f"trial{t.number:03d}" / "seed0")
+        rec = tune.trial_record("ipd", t.number, t.params, tune.gains_of(t.params, space, {}),
+                                [0], [s], obj, paper=t.number == 0, root=tmp_path)
+        tune.tell(study, t, rec)
+        recs.append(json.loads(json.dumps(rec)))
+    assert recs[0]["per_seed"][0]["run_folder"] == "runs/ipd/trial000/seed0"
+    again = optuna_study(url, "tune-ipd")
+    assert [t.state.name for t in again.trials] == ["COMPLETE", "COMPLETE"]
+    assert again.trials[1].value == O.FAILED_SCORE
+    assert again.trials[1].user_attrs["status"] == "diverged"
+    assert again.trials[0].distributions == dists and again.user_attrs == {"config": {"a": 1}}
+    assert tune.stored_trials(again, "ipd") == recs
+
+
+def optuna_study(url, name):
+    import optuna
+
+    return optuna.load_study(study_name=name, storage=tune.open_storage(url))
+
+
+def _fake_runs(stop=None):
+    """engine.run_jobs without runs: a job's summary from its gains (a toy bowl in log space;
+    kd above 300 diverges); KeyboardInterrupt at call ``stop`` (Ctrl-C during that batch)."""
+    calls = []
+
+    def run_jobs(study, jobs, repo, **kw):
+        calls.append(len(jobs))
+        if len(calls) == stop:
+            raise KeyboardInterrupt
+        out = []
+        for job in jobs:
+            g = job.spec.overrides["inner_loop"]
+            err = 1e-4 * (1 + (math.log10(g["ipd.kp"]) - 3) ** 2
+                          + (math.log10(g["ipd.kd"]) - 1) ** 2)
+            s = (_summary(status="diverged", reason="toy") if g["ipd.kd"] > 300
+                 else _summary(e=(err, err)))
+            s["run_folder"] = str(job.run_dir)
+            out.append(s)
+        return out
+    return run_jobs
+
+
+def _tune(scenarios_dir, monkeypatch, out, *argv, stop=None):
+    """tune.py's set-up and one law's study (ipd, batches of 2, the runs faked) into ``out``,
+    with a new storage object (as a new process has); a KeyboardInterrupt ends it early. Returns
+    the record, the study (read from yet another storage object) and the progress text."""
+    repo = scenarios_dir.parent
+    args = tune.parser(repo).parse_args(["--laws", "ipd", "--out", str(out), *argv])
+    ctx = tune.setup(args, repo)
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    path = ctx.out / tune.RESULTS
+    record = tune.open_record(ctx, args, path)
+    tune.check_storage(ctx, args, record)
+    ctx.batch, ctx.startup, ctx.stream = 2, 2, io.StringIO()
+    monkeypatch.setattr(tune.engine, "run_jobs", _fake_runs(stop))
+    try:
+        tune.tune_law(ctx, "ipd", record, path)
+    except KeyboardInterrupt:
+        pass
+    assert json.loads(path.read_text())["trials"] == json.loads(json.dumps(record["trials"]))
+    return record, optuna_study(ctx.storage_url, "tune-ipd"), ctx.stream.getvalue()
+
+
+def test_a_study_stopped_mid_batch_resumes_to_the_uninterrupted_trials(tmp_path, monkeypatch,
+                                                                       scenarios_dir):
+    """Stopped while its third batch runs (trials 4 and 5 asked, never told) and resumed from
+    the storage: the told trials are kept, 4 and 5 run again, and the study is the one never
+    interrupted: the same points, scores and entries, whose runs' folders are relative."""
+    whole, wstudy, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "whole", "--trials", "7")
+    assert [t.number for t in wstudy.trials] == list(range(7))
+    assert whole["trials"][0]["paper"] and whole["trials"][0]["params"] == {"ipd.kp": 4000.0,
+                                                                          "ipd.kd": 50.0}
+    assert len({json.dumps(t["params"]) for t in whole["trials"]}) == 7
+    _, part, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "part", "--trials", "7", stop=3)
+    assert [t.state.name for t in part.trials] == ["COMPLETE"] * 4 + ["RUNNING"] * 2
+    asked = [t.params for t in part.trials]
+    with pytest.raises(ValueError, match="--resume continues it"):
+        _tune(scenarios_dir, monkeypatch, tmp_path / "part", "--trials", "7")
+    resumed, rstudy, log = _tune(scenarios_dir, monkeypatch, tmp_path / "part", "--trials", "7",
+                                 "--resume")
+    assert "resumed from" in log and "interrupted trials 4, 5 run again" in log
+    assert [t.params for t in rstudy.trials[:6]] == asked
+    assert [t.state.name for t in rstudy.trials] == ["COMPLETE"] * 7
+    assert resumed["trials"] == whole["trials"]
+    assert whole["trials"][5]["per_seed"][0]["run_folder"] == "runs/ipd/trial005/seed0"
+    # more trials on resume: the first ones kept, the study goes on
+    longer, _, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "whole", "--trials", "9",
+                         "--resume")
+    assert longer["trials"][:7] == whole["trials"] and len(longer["trials"]) == 9
+
+
+def test_resuming_marks_a_trial_without_its_point_failed(tmp_path, monkeypatch, scenarios_dir):
+    _, study, _ = _tune(scenarios_dir, monkeypatch, tmp_path, "--trials", "3", stop=1)
+    study.ask()  # trial 2: asked, stopped before its point was stored
+    record, study, log = _tune(scenarios_dir, monkeypatch, tmp_path, "--trials", "3",
+                               "--resume")
+    assert "trial 2 stopped before its point was stored: marked failed" in log
+    assert [(t.number, t.state.name) for t in study.trials] == [
+        (0, "COMPLETE"), (1, "COMPLETE"), (2, "FAIL"), (3, "COMPLETE")]
+    assert [t["number"] for t in record["trials"]] == [0, 1, 3]
+
+
+def test_a_recorded_study_without_its_storage_is_added_to_it(tmp_path, monkeypatch,
+                                                             scenarios_dir):
+    """results.json's trials (a study recorded before the storage, or another --storage) are
+    added to the storage as recorded, and the study goes on."""
+    whole, _, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "whole", "--trials", "4")
+    old = tmp_path / "old"
+    old.mkdir()
+    rec = json.loads((tmp_path / "whole" / tune.RESULTS).read_text())
+    rec["trials"] = rec["trials"][:3]
+    tune.save(rec, old / tune.RESULTS)
+    record, study, log = _tune(scenarios_dir, monkeypatch, old, "--trials", "4", "--resume")
+    assert "3 trials of results.json added to the storage" in log
+    assert record["trials"][:3] == whole["trials"][:3] and len(study.trials) == 4
+
+
+def test_a_storage_holding_another_study_is_refused(tmp_path, monkeypatch, scenarios_dir):
+    _tune(scenarios_dir, monkeypatch, tmp_path / "a", "--trials", "2")
+    shared = ["--storage", str(tmp_path / "a" / "optuna.log")]
+    with pytest.raises(ValueError, match="already holds the study tune-ipd: --resume"):
+        _tune(scenarios_dir, monkeypatch, tmp_path / "b", "--trials", "2", *shared)
+    with pytest.raises(ValueError, match="cannot use the storage .*tune-ipd: duration"):
+        _tune(scenarios_dir, monkeypatch, tmp_path / "b", "--trials", "2", "--duration", "5",
+              "--resume", *shared)
+    # the same study through another --out: its stored batch size and start-up count
+    record, study, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "b", "--trials", "3",
+                             "--resume", *shared)
+    assert record["batch_size"] == 2 and len(study.trials) == 3
+    assert tune.storage_problems({"tune-ipd": {}}, ["ipd"], {}, {"ipd": []}, True) == []
 
 
 def test_the_progress_line():

@@ -300,22 +300,24 @@ def _run_direct(spec: RunSpec, key: str, run_dir: Path, repo: Path, timeout: flo
         options = [*options, "--no-record"]
     t0 = time.monotonic()
     columns = None
-    with open(run_dir / "run_sim.out", "w") as out, contextlib.redirect_stdout(out), \
-            contextlib.redirect_stderr(out):
-        try:
-            code, columns = direct.run_folder(options, repo=repo, deadline=t0 + timeout)
-        except SystemExit as exc:  # run_sim's own usage error: a failed run, not a dead task
-            code = exc.code if isinstance(exc.code, int) else 2
-    if code == 130:
-        raise KeyboardInterrupt
+    with direct.no_cyclic_gc():  # until the run's columns are gone (see no_cyclic_gc)
+        with open(run_dir / "run_sim.out", "w") as out, contextlib.redirect_stdout(out), \
+                contextlib.redirect_stderr(out):
+            try:
+                code, columns = direct.run_folder(options, repo=repo, deadline=t0 + timeout)
+            except SystemExit as exc:  # run_sim's own usage error: a failed run, not a task's
+                code = exc.code if isinstance(exc.code, int) else 2
+        if code == 130:
+            raise KeyboardInterrupt
+        summary = read_summary(run_dir)
+        if columns is not None and analyse is not None and summary.get("metrics"):
+            try:
+                summary["analysis"] = analyse(dict(summary, bag=columns))
+            except Exception as exc:  # as for a bag: a failing analysis must not stop the study
+                summary["analysis_error"] = f"{type(exc).__name__}: {exc}"
+        del columns
     wall = time.monotonic() - t0
-    summary = read_summary(run_dir)
     status, reason = classify(code, summary, "", _read(run_dir / "run_sim.out"))
-    if columns is not None and analyse is not None and summary.get("metrics"):
-        try:
-            summary["analysis"] = analyse(dict(summary, bag=columns))
-        except Exception as exc:  # as for a bag: a failing analysis must not stop the study
-            summary["analysis_error"] = f"{type(exc).__name__}: {exc}"
     return _tagged(spec, key, run_dir, code, wall, status, reason, summary)
 
 

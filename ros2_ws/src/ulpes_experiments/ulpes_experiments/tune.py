@@ -3,7 +3,8 @@
     python3 scripts/tune.py --scenario case1|case3|FILE --laws uptac,tde_smc,blf_smc,ipd
                             --trials N [--seeds K] [--duration S] [--objective NAME] [--out DIR]
                             [--holdout-seeds M] [--holdout-first-seed F] [--holdout-duration S]
-                            [--sampler-seed N] [--set NODE.PARAM=VALUE] [--resume]
+                            [--sampler-seed N] [--set NODE.PARAM=VALUE] [--storage URL]
+                            [--resume]
                             [--ray-address ADDR] [--serial] [--slots N] [--reuse]
                             [--engine direct|graph]
 
@@ -19,12 +20,33 @@ The objective (:mod:`ulpes_experiments.objective`) is the same function for ever
 that diverged or failed scores the worst score and the study goes on.
 
 Batch size = the graph slots free when the study starts, divided by K (rounded up; 1 with
-``--serial``): it is recorded, and the sampler is seeded (``--sampler-seed``, the same for every
-law), so the same command gives the same trials. ``results.json`` is rewritten after every batch;
-``--resume`` re-creates each law's study from it — the finished trials asked again in their
-batches (the seeded sampler proposes them again; checked) and told their recorded scores — and
-goes on; the runs of an interrupted batch that had finished are reused by their key. Ctrl-C
-cancels the runs in flight (the engine stops their graphs) and leaves no process behind.
+``--serial``); it is recorded with the study.
+
+The studies live in Optuna's storage (``--storage``): a journal file, ``<out>/optuna.log`` by
+default (no server, safe with one writer: the tuner), or an RDB URL (``sqlite:///PATH``, any URL
+Optuna's RDBStorage takes). One study per law, named ``tune-<law>``; its user attrs hold the
+configuration, the search space, the batch size and the start-up count. A trial is in the
+storage from its ask (RUNNING: ``optuna-dashboard`` shows the running study) and told as soon as
+its batch has run: its params (the search space as Optuna distributions), its score as its value
+(COMPLETE, a failed or diverged run's worst score too: TPE learns from it as before) and as user
+attrs what ``results.json`` says of it (law, paper, gains, seeds, status, reason; per seed the
+score, status and run folder relative to ``--out``). ``results.json`` (rewritten after every
+batch) and ``results.md`` are the report, written from the storage's trials.
+
+``--resume`` loads each law's study from the storage (its configuration and search space must
+equal the command's, as ``results.json``'s must) and goes on to ``--trials`` told trials: the
+told ones are kept; the ones a Ctrl-C or a kill left RUNNING (asked, never told) run again with
+their stored points and numbers (their runs that had finished are reused by key), so their batch
+is completed as it would have been; one killed before its point was stored whole is marked FAIL.
+Every ask seeds its TPE sampler from (``--sampler-seed``, the trial's number), so a proposal is
+a function of the seed, the number and the stored trials only: the same command gives the same
+trials, and a resumed study asks the trials of one never interrupted (tested). A sampler seeded
+once would not: reloaded, its random state starts again and its proposals differ from the
+uninterrupted study's from the first new trial on. This holds with the same Optuna version and
+ends at a trial marked FAIL (the history after it differs). Trials in ``results.json`` but not in
+the storage (a study recorded before the storage, or another ``--storage``) are added to it as
+recorded. Ctrl-C cancels the runs in flight (the engine stops their graphs) and leaves no
+process behind.
 
 The trials run on the direct engine by default (``ulpes_bringup.direct``: the same models, bag
 and metrics without the middleware; ``--engine graph``: the graph); the held-out runs are always
@@ -34,11 +56,11 @@ Then the held-out check: each law's best gains and its paper gains, each on M se
 never saw (``--holdout-first-seed`` 1000 on) when the scenario draws at random (Case 3: masses,
 noise), else on one; over the scenario's full duration (40 s) unless ``--holdout-duration``.
 
-Writes into ``--out``: ``results.md``, ``results.json`` (every trial: law, gains, seeds, score,
-status; the held-out runs), ``<law>.yaml`` per law (a partial ROS 2 parameter file that
-``run_sim.py --params`` takes as is), ``convergence.png`` (best score against trials) and
-``heldout.png`` (held-out metrics, paper against tuned gains); run folders in
-``runs/<law>/trial<n>/seed<k>/`` and ``heldout/<law>/<paper|tuned>/seed<k>/``.
+Writes into ``--out``: ``optuna.log`` (the default storage), ``results.md``, ``results.json``
+(every trial: law, gains, seeds, score, status; the held-out runs), ``<law>.yaml`` per law (a
+partial ROS 2 parameter file that ``run_sim.py --params`` takes as is), ``convergence.png``
+(best score against trials) and ``heldout.png`` (held-out metrics, paper against tuned gains);
+run folders in ``runs/<law>/trial<n>/seed<k>/`` and ``heldout/<law>/<paper|tuned>/seed<k>/``.
 """
 from __future__ import annotations
 
@@ -64,6 +86,7 @@ from ulpes_experiments.tune_record import (  # noqa: F401  (re-exported: the tun
     best_trial,
     finished_trials,
     overlay,
+    shown_path,
     write_overlay,
 )
 from ulpes_experiments.variants import content_hash, load_scenario, plain
@@ -164,12 +187,6 @@ def resume_problems(old: Mapping, new: Mapping, spaces_old: Mapping,
     return out
 
 
-def batches(items: Sequence, size: int) -> list[list]:
-    """``items`` in consecutive chunks of ``size`` (the last may be shorter)."""
-    size = max(1, int(size))
-    return [list(items[i:i + size]) for i in range(0, len(items), size)]
-
-
 def save(record: Mapping, path: Path) -> None:
     """Write ``results.json`` atomically (an interrupt never leaves half a file)."""
     path = Path(path)
@@ -180,16 +197,18 @@ def save(record: Mapping, path: Path) -> None:
 
 def trial_record(law: str, number: int, point: Mapping[str, float], gains: Mapping[str, Any],
                  seeds: Sequence[int], summaries: Sequence[dict], obj: O.Objective,
-                 paper: bool = False) -> dict:
+                 paper: bool = False, root: Path | None = None) -> dict:
     """One trial's entry: its point and gains, per seed the run's score, status, reason and run
-    folder; the trial's score over the seeds and its status (ok only if every seed was)."""
+    folder (relative to ``root``, the study's folder, when inside it); the trial's score over the
+    seeds and its status (ok only if every seed was)."""
     per_seed = []
     for k, s in zip(seeds, summaries, strict=True):
         r = obj.run(s)
         exp = s.get(TAG) or {}
+        folder = s.get("run_folder")
         per_seed.append({"seed": int(k), "score": r["score"], "status": r["status"],
                          "reason": r["reason"], "terms": r["terms"],
-                         "run_folder": s.get("run_folder"),
+                         "run_folder": shown_path(folder, root) if folder and root else folder,
                          "wall_time": exp.get("wall_time_total", exp.get("wall_time")),
                          "reused": bool(exp.get("reused"))})
     bad = [p for p in per_seed if p["status"] != "ok"]
@@ -262,6 +281,8 @@ class Context:
     startup: int = 2                  # TPE's random start-up trials (recorded)
     stream: Any = None
     engine: str = "graph"             # the trials' (--engine); the held-out runs are the graph's
+    storage_url: str = ""             # the studies' Optuna storage (storage_url(--storage))
+    storage: Any = None               # ... opened (open_storage)
 
     def spec(self, law: str, gains: Mapping, seed: int, duration: float,
              engine: str | None = None) -> RunSpec:
@@ -277,69 +298,217 @@ def startup_trials(trials: int) -> int:
     return max(2, min(10, trials // 4))
 
 
-def make_study(seed: int, startup: int):
-    """A minimising study with the seeded TPE sampler (``startup`` random trials first)."""
+def ask_seed(seed: int, number: int) -> int:
+    """The seed of the TPE sampler that proposes trial ``number`` of a study seeded ``seed``."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([int(seed), int(number)]).generate_state(1)[0])
+
+
+def make_sampler(seed: int, startup: int, number: int):
+    """The seeded TPE sampler of trial ``number`` (``startup`` random trials first)."""
     import optuna
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup,
-                                         multivariate=True, constant_liar=True)
-    return optuna.create_study(direction="minimize", sampler=sampler)
+    return optuna.samplers.TPESampler(seed=ask_seed(seed, number), n_startup_trials=startup,
+                                      multivariate=True, constant_liar=True)
 
 
 def sampler_text(seed: int, startup: int) -> str:
-    return (f"Optuna TPESampler(seed={seed}, n_startup_trials={startup}, "
-            "multivariate=True, constant_liar=True), ask-and-tell, minimise")
+    return (f"Optuna TPESampler(seed=SeedSequence([{seed}, trial number]), n_startup_trials="
+            f"{startup}, multivariate=True, constant_liar=True), ask-and-tell, minimise")
 
 
-def replay(study, done: Sequence[Mapping], dists: Mapping, batch: int) -> bool:
-    """Ask the recorded trials again in their batches and tell their recorded scores. True if
-    the sampler proposed exactly the recorded points (the study is then the one that was
-    interrupted); False at the first difference (the study is then unusable)."""
-    for chunk in batches(done, batch):
-        asked = [study.ask(dict(dists)) for _ in chunk]
-        if any(t.params != rec["params"] for t, rec in zip(asked, chunk, strict=True)):
-            return False
-        for t, rec in zip(asked, chunk, strict=True):
-            study.tell(t, rec["score"])
-    return True
+# ----- Optuna's storage -----------------------------------------------------------------------
+JOURNAL = "optuna.log"
+#: a told trial's user attrs: what results.json says of it besides its number, params and value
+TRIAL_ATTRS = ("law", "paper", "gains", "seeds", "status", "reason", "per_seed")
 
 
-def rebuild(seed: int, startup: int, done: Sequence[Mapping], dists: Mapping):
-    """A new study holding the recorded trials (another Optuna version proposes other points:
-    the history is kept, the sampler's random state is new)."""
+def study_name(law: str) -> str:
+    return f"tune-{law}"
+
+
+def storage_url(arg: str | None, out: Path) -> str:
+    """--storage as the tuner opens it: a URL (``sqlite:///PATH``: anything with ``://``) as
+    given, else a journal file's absolute path (default ``<out>/optuna.log``)."""
+    if arg and "://" in arg:
+        return arg
+    return str(Path(arg).resolve() if arg else Path(out) / JOURNAL)
+
+
+def open_storage(url: str):
+    """The Optuna storage of ``url`` (:func:`storage_url`): a journal file, or an RDB URL through
+    Optuna's RDBStorage. ValueError when Optuna cannot open it."""
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        if "://" in url:
+            return optuna.storages.get_storage(url)
+        return JournalStorage(JournalFileBackend(url))
+    except Exception as exc:  # a malformed URL, a missing database driver, an unreadable file
+        raise ValueError(f"--storage {url}: {type(exc).__name__}: {exc}") from None
+
+
+def stored_studies(storage) -> dict[str, dict]:
+    """{study name: its user attrs} of every study in ``storage``."""
+    return {s.study_name: dict(s.user_attrs) for s in storage.get_all_studies()}
+
+
+def storage_problems(stored: Mapping[str, Mapping], laws: Sequence[str], config: Mapping,
+                     spaces: Mapping, resume: bool) -> list[str]:
+    """Why the studies already in the storage (:func:`stored_studies`) cannot be this command's
+    (empty: they can). Without --resume none of the laws' may be there; with it, each one there
+    was made with an equal configuration and search space (:func:`resume_problems`)."""
+    out = []
+    for law in laws:
+        attrs = stored.get(study_name(law))
+        if attrs is None:
+            continue
+        if not resume:
+            out.append(f"it already holds the study {study_name(law)}: --resume continues it; "
+                       "or choose another --storage")
+        elif "config" in attrs:  # none: created, then stopped before its attrs were stored
+            old_space = {law: attrs["space"]} if "space" in attrs else {}
+            out += [f"{study_name(law)}: {p}" for p in
+                    resume_problems(attrs["config"], config, old_space, {law: spaces[law]})]
+    return out
+
+
+def open_study(storage, law: str, attrs: Mapping):
+    """``law``'s study in ``storage``: loaded, or created (minimise) with ``attrs`` as its user
+    attrs (those it lacks are set: a study created by a tuner stopped right after)."""
     import optuna
 
-    study = make_study(seed, startup)
-    for rec in done:
-        study.add_trial(optuna.trial.create_trial(params=rec["params"],
-                                                  distributions=dict(dists),
-                                                  value=rec["score"]))
+    study = optuna.create_study(study_name=study_name(law), storage=storage,
+                                direction="minimize", load_if_exists=True)
+    for k, v in attrs.items():
+        if k not in study.user_attrs:
+            study.set_user_attr(k, plain(v))
     return study
 
 
+def ask(study, dists: Mapping, seed: int, startup: int):
+    """The study's next trial over ``dists`` (an enqueued one first), proposed by the sampler
+    seeded for its number (:func:`ask_seed`), so the proposal depends on the seed, the number and
+    the stored trials, not on the state of a sampler that asked the earlier ones."""
+    from optuna.trial import TrialState
+
+    number = sum(t.state != TrialState.WAITING for t in study.get_trials(deepcopy=False))
+    study.sampler = make_sampler(seed, startup, number)
+    return study.ask(dict(dists))
+
+
+def trial_attrs(rec: Mapping) -> dict:
+    """The user attrs of a trial's entry (:func:`trial_record`)."""
+    return {k: plain(rec[k]) for k in TRIAL_ATTRS}
+
+
+def tell(study, trial, rec: Mapping) -> None:
+    """Tell ``rec`` (:func:`trial_record`): its attrs first (a finished trial takes none), then
+    its score, whatever its status (a failed run's worst score is a told value, as before)."""
+    for k, v in trial_attrs(rec).items():
+        trial.set_user_attr(k, v)
+    study.tell(trial, rec["score"])
+
+
+def stored_trial(trial, law: str) -> dict:
+    """The entry (:func:`trial_record`) of a told trial (an Optuna FrozenTrial)."""
+    a = trial.user_attrs
+    return {"law": law, "number": trial.number, "paper": bool(a.get("paper")),
+            "params": dict(trial.params), "gains": a.get("gains", {}),
+            "seeds": a.get("seeds", []), "score": trial.value, "status": a.get("status", "ok"),
+            "reason": a.get("reason", ""), "per_seed": a.get("per_seed", [])}
+
+
+def stored_trials(study, law: str) -> list[dict]:
+    """The entries of the study's told trials (COMPLETE), in trial order."""
+    from optuna.trial import TrialState
+
+    return [stored_trial(t, law) for t in sorted(
+        study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)]
+
+
+def merge_trials(trials: Sequence[Mapping], law: str, new: Sequence[Mapping]) -> list[dict]:
+    """``trials`` with those of ``law`` replaced by ``new``, where the first of them was (at the
+    end when there was none)."""
+    out: list[dict] = []
+    placed = False
+    for t in trials:
+        if t["law"] != law:
+            out.append(dict(t))
+        elif not placed:
+            out += [dict(n) for n in new]
+            placed = True
+    return out if placed else out + [dict(n) for n in new]
+
+
+def interrupted_trials(study, dists: Mapping) -> tuple[list, list]:
+    """The trials a stopped tuner asked and never told (RUNNING), in trial order: those whose
+    point is stored whole (to run again) and those stopped before it was."""
+    from optuna.trial import TrialState
+
+    running = sorted(study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)),
+                     key=lambda t: t.number)
+    whole = [t for t in running if set(t.params) == set(dists)]
+    return whole, [t for t in running if set(t.params) != set(dists)]
+
+
+def add_recorded(study, recs: Sequence[Mapping], dists: Mapping) -> None:
+    """Add trials recorded in results.json (not in this storage) to ``study``, as told then."""
+    import optuna
+
+    for rec in recs:
+        study.add_trial(optuna.trial.create_trial(params=rec["params"],
+                                                  distributions=dict(dists),
+                                                  value=rec["score"], user_attrs=trial_attrs(rec)))
+
+
 def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
-    """Run ``law``'s study to ctx.trials trials (continuing the recorded ones)."""
+    """Run ``law``'s study in the storage to ctx.trials told trials (continuing the stored ones)."""
+    import optuna
+    from optuna.trial import TrialState
+
     space = ctx.spaces[law]
     dists = distributions(space)
     paper_point = point_of(ctx.paper[law], space)
-    study = make_study(ctx.sampler_seed, ctx.startup)
     enqueued = inside(paper_point, space)
-    if enqueued:
-        study.enqueue_trial(paper_point)
-    done = finished_trials(record, law)
-    progress = TrialProgress(law, max(ctx.trials, len(done)), ctx.stream)
-    if done:
-        if not replay(study, done, dists, ctx.batch):
-            study = rebuild(ctx.sampler_seed, ctx.startup, done, dists)
-            progress.stream.write(f"tune {law}: the sampler proposed other points than the "
-                                  "recorded ones (another Optuna?): the study is re-created "
-                                  "from the recorded trials\n")
-        for rec in done:
+    study = open_study(ctx.storage, law, {
+        "config": record["config"], "space": space_record(space), "batch_size": ctx.batch,
+        "n_startup_trials": ctx.startup, "sampler": sampler_text(ctx.sampler_seed, ctx.startup)})
+    notes = []
+    if not study.get_trials(deepcopy=False):
+        recorded = finished_trials(record, law)
+        if recorded:
+            add_recorded(study, recorded, dists)
+            notes.append(f"{len(recorded)} trials of {RESULTS} added to the storage")
+        elif enqueued:
+            study.enqueue_trial(paper_point)
+    pending, lost = interrupted_trials(study, dists)
+    for t in lost:
+        study.tell(t.number, state=TrialState.FAIL)
+        notes.append(f"trial {t.number} stopped before its point was stored: marked failed")
+    told = stored_trials(study, law)
+    record["trials"] = merge_trials(record["trials"], law, told)
+    save(record, path)
+    progress = TrialProgress(law, max(ctx.trials, len(told) + len(pending)), ctx.stream)
+    if told or pending:
+        for rec in told:
             progress.trial(rec, resumed=True, show=False)
-        progress.show("   resumed from " + RESULTS)
-    while len(done) < ctx.trials:
-        asked = [study.ask(dict(dists)) for _ in range(min(ctx.batch, ctx.trials - len(done)))]
+        if pending:
+            notes.append(f"interrupted trial{'s' * (len(pending) != 1)} "
+                         f"{', '.join(str(t.number) for t in pending)} run again")
+        progress.show(f"   resumed from {shown_path(ctx.storage_url, ctx.repo)}"
+                      + "".join(f"; {n}" for n in notes))
+    # a RUNNING trial of a stopped tuner, taken up by its id (FrozenTrial keeps it private)
+    pending = [optuna.trial.Trial(study, t._trial_id) for t in pending]
+    while len(told) < ctx.trials or pending:
+        n = min(ctx.batch - len(pending), ctx.trials - len(told) - len(pending))
+        asked = pending + [ask(study, dists, ctx.sampler_seed, ctx.startup)
+                           for _ in range(max(0, n))]
+        pending = []
         gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
         jobs = [engine.Job(f"{law}/trial{t.number}/seed{k}",
                            ctx.spec(law, g, k, ctx.duration),
@@ -351,13 +520,13 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
         n = len(ctx.seeds)
         recs = [trial_record(law, t.number, t.params, g, ctx.seeds,
                              summaries[i * n:(i + 1) * n], ctx.objective,
-                             paper=enqueued and t.number == 0)
+                             paper=enqueued and t.number == 0, root=ctx.out)
                 for i, (t, g) in enumerate(zip(asked, gains, strict=True))]
         for t, rec in zip(asked, recs, strict=True):
-            study.tell(t, rec["score"])
-        record["trials"].extend(recs)
+            tell(study, t, rec)
+        told = stored_trials(study, law)
+        record["trials"] = merge_trials(record["trials"], law, told)
         save(record, path)
-        done.extend(recs)
         for rec in recs:
             progress.trial(rec)
     progress.close()
@@ -473,6 +642,8 @@ def setup(args, repo: Path) -> Context:
         raise ValueError("--laws names no law")
     if args.trials < 1:
         raise ValueError("--trials must be at least 1")
+    if args.sampler_seed < 0:
+        raise ValueError("--sampler-seed must be 0 or more")
     obj = O.objective(args.objective)
     base = load_scenario(args.scenario, repo / "scenarios")
     name = Path(args.scenario).stem
@@ -517,7 +688,7 @@ def setup(args, repo: Path) -> Context:
                    composition=args.composition, serial=args.serial,
                    reuse=bool(args.reuse or args.resume), paper=paper, spaces=spaces,
                    holdout_seeds=hold, holdout_duration=hold_duration, random_draws=draws,
-                   engine=args.engine)
+                   engine=args.engine, storage_url=storage_url(args.storage, out.resolve()))
 
 
 def config_of(ctx: Context, args) -> dict:
@@ -528,7 +699,8 @@ def config_of(ctx: Context, args) -> dict:
 
 
 def open_record(ctx: Context, args, path: Path) -> dict:
-    """The study's record: a new one, or with --resume the one in ``--out`` (checked)."""
+    """The study's record: a new one, or with --resume the one in ``--out`` (checked; the
+    storage is checked by :func:`check_storage`)."""
     config = config_of(ctx, args)
     spaces = {law: space_record(ctx.spaces[law]) for law in ctx.laws}
     if path.is_file():
@@ -546,6 +718,25 @@ def open_record(ctx: Context, args, path: Path) -> dict:
     record["spaces"].update(spaces)
     record["paper_gains"].update(ctx.paper)
     return record
+
+
+def check_storage(ctx: Context, args, record: dict) -> None:
+    """Open the studies' storage into ``ctx`` and check it holds no other study of these laws
+    (:func:`storage_problems`, ValueError). A record without a batch size or start-up count
+    (none in ``--out``) takes the stored studies' (so a resumed sampler is the interrupted one)."""
+    ctx.storage = open_storage(ctx.storage_url)
+    stored = stored_studies(ctx.storage)
+    problems = storage_problems(stored, ctx.laws, config_of(ctx, args),
+                                {law: space_record(ctx.spaces[law]) for law in ctx.laws},
+                                args.resume)
+    if problems:
+        raise ValueError(f"cannot use the storage {ctx.storage_url}: " + "; ".join(problems))
+    for law in ctx.laws:
+        for key in ("batch_size", "n_startup_trials"):
+            if not record.get(key) and key in stored.get(study_name(law), {}):
+                record[key] = stored[study_name(law)][key]
+    record["storage"] = {"url": ctx.storage_url,
+                         "studies": {law: study_name(law) for law in ctx.laws}}
 
 
 def parser(repo: Path) -> argparse.ArgumentParser:
@@ -568,8 +759,11 @@ def parser(repo: Path) -> argparse.ArgumentParser:
     ap.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="a parameter of every run (repeatable; not a tuned gain)")
+    ap.add_argument("--storage", default=None, metavar="URL",
+                    help=f"Optuna storage of the studies (one per law, tune-<law>): a journal "
+                         f"file (default: --out/{JOURNAL}) or an RDB URL (sqlite:///PATH, …)")
     ap.add_argument("--resume", action="store_true",
-                    help=f"continue the study in --out from its {RESULTS}")
+                    help="continue the studies in --storage (and --out's results)")
     engine.add_arguments(ap, engine="direct")  # the search phase (issue 31)
     ap.set_defaults(composition="one-process")
     return ap
@@ -585,6 +779,7 @@ def main(argv=None, repo: Path | None = None) -> int:
         ctx.out.mkdir(parents=True, exist_ok=True)
         path = ctx.out / RESULTS
         record = open_record(ctx, args, path)
+        check_storage(ctx, args, record)
     except (ValueError, FileNotFoundError) as exc:
         print(f"tune: {exc}", file=sys.stderr)
         return 2
@@ -600,8 +795,8 @@ def main(argv=None, repo: Path | None = None) -> int:
         print(f"tune: {ctx.scenario_name} draws nothing at random: one seed per trial",
               flush=True)
     t0 = time.monotonic()
-    with engine.session("tune", args, interrupted=f"every finished batch is in {path}; "
-                        "continue with --resume"):
+    with engine.session("tune", args, interrupted="every told trial is in "
+                        f"{shown_path(ctx.storage_url, repo)}; continue with --resume"):
         if not record.get("batch_size"):
             record["batch_size"] = 1 if args.serial else math.ceil(engine.free_slots()
                                                                    / len(ctx.seeds))

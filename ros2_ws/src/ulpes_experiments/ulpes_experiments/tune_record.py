@@ -4,6 +4,7 @@ record and the overlay files (pure). One module both import, so neither imports 
 internals."""
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,15 @@ HELDOUT_METRICS = (
     ("violations_total", "funnel violations after T_d (both joints)"),
     ("limited_after_Td_total", "steps at the torque limit after T_d (both joints)"),
 )
+
+
+def shown_path(path, root: Path) -> str:
+    """``path`` relative to ``root`` when inside it (as a results file names it), else as is."""
+    try:
+        return (os.path.relpath(path, root) if Path(path).resolve().is_relative_to(
+            Path(root).resolve()) else str(path))
+    except ValueError:
+        return str(path)
 
 
 # ----- the overlay file ---------------------------------------------------------------------

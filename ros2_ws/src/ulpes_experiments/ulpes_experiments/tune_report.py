@@ -2,7 +2,6 @@
 figures (pure: from the study's record)."""
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from ulpes_experiments.tune_record import (
     VARIANTS,
     best_trial,
     finished_trials,
+    shown_path,
     write_overlay,
 )
 
@@ -41,14 +41,6 @@ def gains_text(gains: Mapping) -> str:
     return "; ".join(f"{k.split('.', 1)[-1]} = {_num(v)}" for k, v in gains.items())
 
 
-def _shown(path: Path, repo: Path) -> str:
-    try:
-        return os.path.relpath(path, repo) if Path(path).resolve().is_relative_to(
-            repo.resolve()) else str(path)
-    except ValueError:
-        return str(path)
-
-
 def write_overlays(ctx, record: Mapping) -> list[Path]:
     """``<out>/<law>.yaml`` with the best gains of every law that has a trial that finished ok."""
     out = []
@@ -69,7 +61,7 @@ def write_overlays(ctx, record: Mapping) -> list[Path]:
                    f"{', '.join(map(str, ctx.seeds))}; {ctx.duration:g} s per run; see "
                    "results.md beside this file",
                    f"run: python3 scripts/run_sim.py --scenario {ctx.scenario_arg} --params "
-                   f"{_shown(path, ctx.repo)}"]
+                   f"{shown_path(path, ctx.repo)}"]
         out.append(write_overlay(path, law, best["gains"], comment))
     return out
 
@@ -152,13 +144,14 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
           + "). Trial 0 of each law is the "
           "scenario's (the paper's) gains. Only the gains each law declares tunable are "
           "searched; the funnels, the plant and the scenario are the same for every law.", "",
+          *_storage_text(ctx, record),
           f"Objective `{obj.name}` (lower is better): {obj.formula}; over the seeds: the "
           f"{obj.over_seeds}.", "", "## Tuned gains", "",
           tuning_table(ctx, record, overlays), ""]
     if overlays:
         md += [f"Each overlay is a partial parameter file (the law and its gains): `python3 "
                f"scripts/run_sim.py --scenario {ctx.scenario_arg} --params "
-               f"{_shown(overlays[0], ctx.repo)}` runs the tuned law.", ""]
+               f"{shown_path(overlays[0], ctx.repo)}` runs the tuned law.", ""]
     md += ["## Held out", ""]
     if held:
         md += [f"The paper's and the tuned gains of each law on the same {len(held['seeds'])} "
@@ -176,6 +169,18 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
     if figures:
         md += ["Figures: " + ", ".join(f"[{f.name}]({f.name})" for f in figures), ""]
     return "\n".join(md)
+
+
+def _storage_text(ctx, record: Mapping) -> list[str]:
+    """Where Optuna's studies are and how to look at them."""
+    storage = record.get("storage")
+    if not storage:
+        return []
+    url = storage["url"]
+    shown = url if "://" in url else shown_path(url, ctx.repo)
+    return [f"The studies are in Optuna's storage `{shown}` (one per law: "
+            + ", ".join(f"`{n}`" for n in storage["studies"].values())
+            + f"); `optuna-dashboard {shown}` shows them (`pip install optuna-dashboard`).", ""]
 
 
 def summary_text(ctx, record: Mapping) -> str:

@@ -59,15 +59,17 @@ class RunColumns:
                   columns: Mapping[str, np.ndarray] | None = None) -> None:
         """A topic of ``info.count`` messages logged from ``span_ns[0]`` to ``span_ns[1]``
         (None: no message) and, if it is read, its ``columns`` (``log_time`` in s first, as
-        ``Bag.columns`` gives them; kept read-only)."""
+        ``Bag.columns`` gives them; kept read-only): a dict of arrays, or a read-only Mapping
+        that makes each when it is first read."""
         self._topics[info.name] = dataclasses.replace(info)
         if span_ns is not None and info.count:
             self._spans[info.name] = (int(span_ns[0]), int(span_ns[1]))
         if columns is not None and info.count:
-            cols = dict(columns)
-            for array in cols.values():
-                array.flags.writeable = False
-            self._columns[info.name] = cols
+            if isinstance(columns, dict):
+                columns = dict(columns)
+                for array in columns.values():
+                    array.flags.writeable = False
+            self._columns[info.name] = columns  # or a read-only Mapping that makes them
 
     def add_payloads(self, info: TopicInfo, log_times_ns: list[int], payloads: list[bytes]
                      ) -> None:
@@ -99,7 +101,11 @@ class RunColumns:
         if isinstance(topics, str):
             topics = [topics]
         wanted = list(self._columns) if topics is None else list(dict.fromkeys(topics))
-        return {t: dict(self._columns.get(t, {})) for t in wanted}
+        out = {}
+        for t in wanted:
+            cols = self._columns.get(t, {})
+            out[t] = dict(cols) if isinstance(cols, dict) else cols
+        return out
 
     def decoded_counts(self, topics: Iterable[str] | None = None) -> dict[str, int]:
         return {name: info.count for name, info in self._topics.items()}
