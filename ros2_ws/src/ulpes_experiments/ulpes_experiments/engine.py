@@ -134,6 +134,7 @@ def execute(job: Job, repo: Path, reuse: bool = False) -> dict:
     summary = run_graph(job.spec, job.run_dir, repo, job.timeout, job.retries, reuse=reuse,
                         analyse=job.analyse)
     summary[TAG]["host"] = socket.gethostname()
+    summary[TAG]["worker_pid"] = os.getpid()  # one per slot when Ray's workers stay warm
     try:
         import ray
         if ray.is_initialized():
