@@ -28,7 +28,7 @@ def _study(script, *args, timeout=300):
 def test_montecarlo_on_local_ray_writes_results_and_reuses_by_key(tmp_path):
     out = tmp_path / "mc"
     code, log = _study("montecarlo.py", "--laws", "uptac", "--seeds", 2, "--duration", 1,
-                       "--out", out)
+                       "--cross-check", 1, "--out", out)
     assert code == 0, log
     assert "montecarlo: 2/2 done, 0 failed" in log
     res = json.loads((out / "results.json").read_text())
@@ -47,6 +47,11 @@ def test_montecarlo_on_local_ray_writes_results_and_reuses_by_key(tmp_path):
     # the direct engine's runs keep no bag: the analysis comes from the run's columns
     assert not (out / "runs" / "uptac" / "seed1" / "bag").exists()
     assert "max_ratio_after_Td" in res["runs"][1]["summary"]["analysis"]
+    # --cross-check: a run made again on the graph, its metrics equal bit for bit
+    assert res["cross_check"] == {"engine": "graph", "runs": 1, "equal": 1, "unequal": []}, log
+    assert "Checked on the graph: 1 of 1 runs" in (out / "results.md").read_text()
+    graph = json.loads((out / "runs" / "uptac" / "seed0-graph" / "summary.json").read_text())
+    assert graph["experiment"]["engine"] == "graph"
     # same parameters: nothing runs again; another duration is another run (not run here)
     code, log = _study("montecarlo.py", "--laws", "uptac", "--seeds", 2, "--duration", 1,
                        "--out", out, "--reuse")

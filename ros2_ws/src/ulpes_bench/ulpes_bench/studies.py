@@ -40,8 +40,10 @@ def _comparable(study: str, res: dict):
         keys = ("name", "status", "violations_after_Td", "mean_abs_e_after_Td",
                 "max_abs_e_after_Td", "max_abs_tau_m", "limited_steps")
         return [{k: p.get(k) for k in keys} for p in res["points"]]
+    # every run's metrics, bit for bit: the engines and modes must give the same runs
     return {"statistics": res["statistics"],
-            "runs": [(r["law"], r["seed"], r["status"]) for r in res["runs"]]}
+            "runs": [(r["law"], r["seed"], r["status"], (r.get("summary") or {}).get("metrics"))
+                     for r in res["runs"]]}
 
 
 def parse_mode(mode: str) -> tuple[str, str | None]:

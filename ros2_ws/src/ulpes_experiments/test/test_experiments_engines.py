@@ -82,3 +82,41 @@ def test_engine_option_and_what_it_does_to_the_jobs(spec, tmp_path):
     assert engine.with_engine(job, "direct").spec.key() == job.spec.key()
     with pytest.raises(ValueError, match="engine 'fast'"):
         engine.with_engine(job, "fast")
+
+
+def test_a_cross_check_picks_ok_runs_spread_over_the_study_for_the_other_engine(spec, tmp_path):
+    jobs = [engine.Job(f"r{i}", dataclasses.replace(spec, seed=i), tmp_path / f"r{i}")
+            for i in range(7)]
+    summaries = [{TAG: {"status": "diverged" if i == 6 else "ok"}, "metrics": {"m": i}}
+                 for i in range(7)]
+    picked, checks = engine.cross_check_jobs(jobs, summaries, 3)
+    assert picked == [0, 2, 5]  # the ok ones 0..5, first, middle, last
+    assert [c.spec.engine for c in checks] == ["graph"] * 3
+    assert [c.run_dir.name for c in checks] == ["r0-graph", "r2-graph", "r5-graph"]
+    assert all(c.spec.key() == jobs[i].spec.key() for c, i in zip(checks, picked))
+    same = [{TAG: {"status": "ok"}, "metrics": {"m": i}} for i in picked]
+    result = engine.cross_check_result(jobs, summaries, picked, same)
+    assert (result["engine"], result["runs"], result["equal"], result["unequal"]) == \
+        ("graph", 3, 3, [])
+    assert "3 of 3 runs" in engine.cross_check_line(result)
+    other = [dict(same[0]), {TAG: {"status": "ok"}, "metrics": {"m": -1}}, dict(same[2])]
+    result = engine.cross_check_result(jobs, summaries, picked, other)
+    assert result["equal"] == 2 and result["unequal"] == ["r2"]
+    assert "NOT in r2" in engine.cross_check_line(result)
+    assert engine.cross_check_jobs(jobs, summaries, 0) == ([], [])
+
+
+def test_the_shares_after_t_d_are_over_the_steps_they_count(spec, tmp_path, scenarios_dir):
+    """The violation and limit counts after T_d are over the inner loop's steps (it answers the
+    final state too): so is ``steps_after_Td``, and no share exceeds 1."""
+    from ulpes_experiments import objective
+
+    short = dataclasses.replace(spec, overrides={"inner_loop": {"funnel.predefined_time": 0.1,
+                                                              "shifting.time": 0.1}})
+    summary = run_graph(short, tmp_path / "run", scenarios_dir.parent, analyse=grid.run_analysis)
+    a = summary["analysis"]
+    assert a["steps_after_Td"] == 101  # t = 0.1 ... 0.2 s, both ends
+    assert max(a["limited_steps_after_Td"]) <= a["steps_after_Td"]
+    assert max(summary["metrics"]["funnel_violations_after_settling"]) <= a["steps_after_Td"]
+    t, _ = objective.terms(summary)
+    assert max(t["violation_share"] + t["limit_share"]) <= 1.0

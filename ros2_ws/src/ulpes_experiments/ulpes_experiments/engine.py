@@ -367,6 +367,10 @@ def add_arguments(ap, engine: str = DEFAULT_ENGINE) -> None:
                     help="with --engine direct: keep every run's bag, as the graph's runs do "
                          "(default: none; the metrics and the study's analysis are taken from "
                          "the run's columns in memory, the same values)")
+    ap.add_argument("--cross-check", type=int, default=0, metavar="N",
+                    help="then make N of the runs (ok ones, spread over the study) again on the "
+                         "other engine and say whether their metrics are equal bit for bit "
+                         "(a direct study's on the graph; default 0)")
     ap.add_argument("--reuse", action="store_true",
                     help="keep run folders that finished with exactly the same parameters")
 
@@ -404,6 +408,73 @@ def session(study: str, args, interrupted: str = "nothing written"):
         raise SystemExit(130) from None
     finally:
         shutdown()
+
+
+def cross_check_jobs(jobs: list[Job], summaries: list[dict], count: int
+                     ) -> tuple[list[int], list[Job]]:
+    """``count`` of a study's runs that finished ok, spread evenly over it, as jobs of the other
+    engine (a direct run on the graph, a graph run on the direct engine) into a sibling folder
+    ``<run folder>-<engine>``: (their indices, the jobs)."""
+    ok = [i for i, s in enumerate(summaries) if (s.get(TAG) or {}).get("status") == "ok"]
+    count = min(count, len(ok))
+    if count <= 0:
+        return [], []
+    picked = list(dict.fromkeys(ok[round(k * (len(ok) - 1) / max(1, count - 1))]
+                                for k in range(count)))
+    out = []
+    for i in picked:
+        job = jobs[i]
+        other = "graph" if job.spec.engine == "direct" else "direct"
+        run_dir = Path(job.run_dir).with_name(f"{Path(job.run_dir).name}-{other}")
+        out.append(dataclasses.replace(with_engine(job, other), run_dir=run_dir, analyse=None))
+    return picked, out
+
+
+def cross_check_result(jobs: list[Job], summaries: list[dict], picked: list[int],
+                       checked: list[dict]) -> dict:
+    """What the other engine made of the picked runs: their metrics and status against the
+    study's, bit for bit. ``{"engine", "runs", "equal", "unequal": [run names]}``."""
+    unequal = [jobs[i].name for i, other in zip(picked, checked, strict=True)
+               if not (other.get("metrics") and other.get("metrics") == summaries[i].get("metrics")
+                       and (other.get(TAG) or {}).get("status") == summaries[i][TAG]["status"])]
+    engine = "graph" if jobs[picked[0]].spec.engine == "direct" else "direct"
+    return {"engine": engine, "runs": len(picked), "equal": len(picked) - len(unequal),
+            "unequal": unequal}
+
+
+def cross_check_line(check: dict | None) -> str:
+    """The sentence a study prints and writes with its results."""
+    if not check:
+        return ""
+    what = ("the graph's metrics equal the direct engine's" if check["engine"] == "graph"
+            else "the direct engine's metrics equal the graph's")
+    line = (f"Checked on the {check['engine']}: {check['equal']} of {check['runs']} runs, spread "
+            f"over the study, made again there: {what} bit for bit in {check['equal']}")
+    if check["unequal"]:
+        line += f"; NOT in {', '.join(check['unequal'])}"
+    return line + "."
+
+
+def run_study_checked(study: str, args, jobs: list[Job], repo: Path, bags: bool = False
+                      ) -> tuple[list[dict], dict | None]:
+    """:func:`run_study`, then ``--cross-check N`` of its runs made again on the other engine in
+    the same session (:func:`cross_check_jobs`): (the summaries, :func:`cross_check_result` or
+    None)."""
+    with session(study, args):
+        summaries = run_jobs(study, jobs, repo, reuse=args.reuse, serial=args.serial,
+                             engine=getattr(args, "engine", None),
+                             record=bags or bool(getattr(args, "record", False)))
+        engines = {getattr(args, "engine", None) or j.spec.engine for j in jobs}
+        count = int(getattr(args, "cross_check", 0) or 0)
+        if count <= 0 or len(engines) != 1:
+            return summaries, None
+        ran_on = engines.pop()
+        ran = [with_engine(j, ran_on) for j in jobs]
+        picked, checks = cross_check_jobs(ran, summaries, count)
+        if not picked:
+            return summaries, None
+        checked = run_jobs(f"{study} check", checks, repo, reuse=args.reuse, serial=args.serial)
+        return summaries, cross_check_result(ran, summaries, picked, checked)
 
 
 def run_study(study: str, args, jobs: list[Job], repo: Path, bags: bool = False

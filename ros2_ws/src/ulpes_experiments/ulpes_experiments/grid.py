@@ -100,7 +100,8 @@ def violations_by_cycle(t, violation, cycle, cycle_duration, t_d: float) -> dict
 def run_analysis(summary: dict) -> dict:
     """A Job's ``analyse``: :func:`metrics.bag_extras` (funnel use, steps at the limit), the
     share of the steps after T_d at the limit per joint, :func:`violations_by_cycle`, the number
-    of steps after T_d (``steps_after_Td``) and the funnel's width μ_el + μ_eu per joint there
+    of the inner loop's steps after T_d (``steps_after_Td``: what the violation and limit counts
+    are counted over, so a share is at most 1) and the funnel's width μ_el + μ_eu per joint there
     (``funnel_width_after_Td``, the median: after T_d the funnels are at their steady μ∞)."""
     from ulpes_record.bag_reader import open_bag
 
@@ -113,7 +114,10 @@ def run_analysis(summary: dict) -> dict:
         out.update(violations_by_cycle(d["t"], d["violation"], d["cycle"], d["cycle_duration"],
                                        t_d))
         after = (d["t"] >= d["t"][0] + t_d - 1e-12) if len(d["t"]) else np.zeros(0, bool)
-        n_after = int(after.sum())
+        # The steps the violation and limit counts are over: the inner loop's (it also answers
+        # the final state, which has no Interaction after it).
+        t = cols[M.INNER]["header.stamp"]
+        n_after = int((t >= t[0] + t_d - 1e-12).sum())
         out["steps_after_Td"] = n_after
         if n_after:
             out["funnel_width_after_Td"] = [float(v) for v in np.median(

@@ -306,7 +306,7 @@ def main(argv=None, repo: Path | None = None) -> int:
                      tuple(outer.get("trajectory.centre", (0.35, 0.0))),
                      float(outer.get("trajectory.radius", 0.15)))
     t0 = time.monotonic()
-    summaries = engine.run_study("jr_study", args, jobs, repo)
+    summaries, check = engine.run_study_checked("jr_study", args, jobs, repo)
     wall = time.monotonic() - t0
     coords = [(jr, law, k) for jr in jr_values for law in laws for k in seeds]
     rows = [grid.run_row(s, **{AXIS: jr, "law": law, "seed": k})
@@ -323,16 +323,21 @@ def main(argv=None, repo: Path | None = None) -> int:
     reused = sum(bool((s.get(TAG) or {}).get("reused")) for s in summaries)
     md = report(cmd, name, rows, points, margin, jr_values, laws, seeds, args.duration, wall,
                 v, edges, alpha, spread, figure.name, args.serial, reused)
+    if check:  # after the first paragraph
+        head, _, rest = md.partition("\n\n## Measured")
+        md = f"{head}\n\n{engine.cross_check_line(check)}\n\n## Measured{rest}"
     (out / "results.md").write_text(md)
     (out / "results.json").write_text(json.dumps(
         {"command": cmd, "scenario": name, "J_r": jr_values, "laws": laws, "seeds": seeds,
          "duration": args.duration, "wall_time": round(wall, 1), "alpha": alpha,
          "mass_spread": spread, "slow_kd": SLOW_KD, "limit_share": LIMIT_SHARE,
          "tde_margin": {T.g(k): m for k, m in margin.items()}, "edges": edges, "verdict": v,
-         "points": points,
+         "points": points, "cross_check": check,
          "runs": [dict(r, summary=s) for r, s in zip(rows, summaries, strict=True)]},
         indent=2, default=str))
     print(summary_lines(v, edges, laws))
+    if check:
+        print(f"jr_study: {engine.cross_check_line(check)}")
     print(f"jr_study: wrote {out / 'results.md'}, results.json and {figure.name} in "
           f"{T.duration_text(wall)}")
     return 0

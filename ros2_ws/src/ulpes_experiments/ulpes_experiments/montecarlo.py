@@ -181,7 +181,7 @@ def main(argv=None, repo: Path | None = None) -> int:
     print(f"montecarlo: {name}, {len(laws)} laws × {len(seeds)} seeds = {len(jobs)} runs of "
           f"{duration:g} s into {out}", flush=True)
     t0 = time.monotonic()
-    summaries = engine.run_study("montecarlo", args, jobs, repo)
+    summaries, check = engine.run_study_checked("montecarlo", args, jobs, repo)
     wall = time.monotonic() - t0
     pairs = [(law, k) for law in laws for k in seeds]
     rows = [run_row(law, k, s) for (law, k), s in zip(pairs, summaries, strict=True)]
@@ -199,6 +199,8 @@ def main(argv=None, repo: Path | None = None) -> int:
           f"node{'s' * (nodes != 1)}). Statistics over the runs that finished ok; worst = the "
           "largest value. Seed k reproduces its run.", "",
           outcome_table(st), "", statistics_table(st), ""]
+    if check:
+        md[2:2] = [engine.cross_check_line(check), ""]
     if bad:
         md += ["Runs that did not finish ok:", "",
                T.markdown_table(["law", "seed", "status", "reason", "run folder"],
@@ -214,8 +216,10 @@ def main(argv=None, repo: Path | None = None) -> int:
         {"command": cmd, "scenario": name, "laws": laws, "seeds": seeds, "duration": duration,
          "wall_time": round(wall, 1), "serial": bool(args.serial),
          "runs": [dict(r, summary=s) for r, s in zip(rows, summaries, strict=True)],
-         "statistics": st}, indent=2, default=str))
+         "statistics": st, "cross_check": check}, indent=2, default=str))
     print("\n".join(md[4:7]))
+    if check:
+        print(f"montecarlo: {engine.cross_check_line(check)}")
     print(f"montecarlo: wrote {out / 'results.md'}, results.json and {figure.name} in "
           f"{T.duration_text(wall)}")
     return 0
