@@ -98,4 +98,5 @@ def test_the_studies_table_is_the_one_its_bench_wrote():
 
     _, doc = results_docs.newest(RESULTS / "bench_studies")
     history = (RESULTS / "bench_studies" / "history.md").read_text()
-    assert "\n".join(studies.table(doc["rows"], doc["equal"])) in history
+    table = studies.table(doc["rows"], doc["equal"], doc.get("direct_loop_s"))
+    assert "\n".join(table) in history
