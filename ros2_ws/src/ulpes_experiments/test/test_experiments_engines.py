@@ -93,7 +93,7 @@ def test_a_cross_check_picks_ok_runs_spread_over_the_study_for_the_other_engine(
     assert picked == [0, 2, 5]  # the ok ones 0..5, first, middle, last
     assert [c.spec.engine for c in checks] == ["graph"] * 3
     assert [c.run_dir.name for c in checks] == ["r0-graph", "r2-graph", "r5-graph"]
-    assert all(c.spec.key() == jobs[i].spec.key() for c, i in zip(checks, picked))
+    assert all(c.spec.key() == jobs[i].spec.key() for c, i in zip(checks, picked, strict=True))
     same = [{TAG: {"status": "ok"}, "metrics": {"m": i}} for i in picked]
     result = engine.cross_check_result(jobs, summaries, picked, same)
     assert (result["engine"], result["runs"], result["equal"], result["unequal"]) == \

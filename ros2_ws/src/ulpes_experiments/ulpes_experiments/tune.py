@@ -555,15 +555,25 @@ def heldout(ctx: Context, record: dict) -> dict:
                 "laws": {}}
     summaries = engine.run_jobs("tune held-out", jobs, ctx.repo, reuse=ctx.reuse,
                                 serial=ctx.serial, stream=ctx.stream)
+    # Each held-out run (the graph's) made again on the direct engine: the check that the
+    # engine the trials ran on gives the graph's metrics, printed with them.
+    picked, checks = engine.cross_check_jobs(jobs, summaries, len(jobs))
+    check = None
+    if picked:
+        checked = engine.run_jobs("tune held-out check", checks, ctx.repo, reuse=ctx.reuse,
+                                  serial=ctx.serial, stream=ctx.stream)
+        check = engine.cross_check_result(jobs, summaries, picked, checked)
     rows = []
     for law, variant, gains in plan:
         for k in ctx.holdout_seeds:
             s = summaries[where[ctx.spec(law, gains, k, ctx.holdout_duration).key()]]
             rows.append(heldout_row(s, ctx.objective, law=law, variant=variant, seed=k))
-    return heldout_summary(rows, ctx.objective, ctx.holdout_seeds, ctx.holdout_duration,
-                           {law: {"paper": ctx.paper[law],
-                                  "tuned": best_trial(finished_trials(record, law))["gains"]}
-                            for law, _, _ in plan})
+    out = heldout_summary(rows, ctx.objective, ctx.holdout_seeds, ctx.holdout_duration,
+                          {law: {"paper": ctx.paper[law],
+                                 "tuned": best_trial(finished_trials(record, law))["gains"]}
+                           for law, _, _ in plan})
+    out["cross_check"] = check
+    return out
 
 
 def heldout_row(summary: dict, obj: O.Objective, **coords) -> dict:

@@ -161,6 +161,10 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
                + f"), {held['duration']:g} s each. Score as in tuning (over these seeds); the "
                "other columns are median [min, max] over the runs that finished ok.", "",
                heldout_table(ctx, held), ""]
+        if held.get("cross_check"):
+            from ulpes_experiments.engine import cross_check_line
+
+            md += [cross_check_line(held["cross_check"]), ""]
     else:
         md += ["Not run (`--holdout-seeds 0`).", ""]
     md += ["## Every trial", "", trials_table(ctx, record), ""]
