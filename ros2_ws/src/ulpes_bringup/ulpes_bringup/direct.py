@@ -7,12 +7,17 @@ It runs the model objects the nodes wrap (``ulpes_sim.plant_model.Plant``,
 ``ulpes_control.outer_loop.OuterLoopController``, ``ulpes_control.inner_loop.
 InnerLoopController``) with the effective parameters run_sim gives the nodes (its own
 ``build_scenario`` and ``apply_run_settings``: scenario, overlays, ``--set``, every node's
-declared ParamSpecs and checks), and feeds each model what its node reads: the fields
-``ulpes_common.wire`` reads from the CDR bytes ``ulpes_common.cdr_messages`` built, in the order
-of the one-process graph (step k: the plant's state, the outer loop's answer with the
+declared ParamSpecs and checks), and feeds each model what its node reads: the values
+``ulpes_common.wire`` would read from the CDR bytes ``ulpes_common.cdr_messages`` builds (the
+same floats: a float64 crosses CDR unchanged, so no bytes are made or read between the models),
+in the order of the one-process graph (step k: the plant's state, the outer loop's answer with the
 Interaction of step k − 1, the inner loop's, then the plant applies the command of step
 k − ``command.delay_steps`` and integrates). The run ends as the plant ends it: the duration
 reached (the final state published and answered) or the physics diverged.
+
+Without a recording (``--no-record``; a study's runs unless ``--record``) nothing is encoded:
+``direct_columns`` keeps the outputs and hands the run over as the columns its bag would give
+(``ulpes_record.run_columns.RunColumns``), which the metrics and a study's analysis read.
 
 What it publishes, and records as the recorder does (its sink, ``bag.writer``: a child process,
 ``ulpes_record.bag_process``, or a thread, ``bag_sink``, into a ``BagWriter``; its log-time

@@ -5,9 +5,10 @@ values, the same topics and message counts. The run summary and the studies' ana
 them as they read that bag; ``tests/test_direct_engine.py`` holds the two equal.
 
 A step costs a few list appends (the models' outputs are new tuples every step, never changed
-after: they are kept as they are); the columns are built once, at the end. The few messages of
+after: they are kept as they are); each column is made when it is first read. The few messages of
 variable layout (/diagnostics, the cycle reports) are kept as their bytes and decoded by the bag
-reader. The visual topics are counted, not made: no column of theirs is read without a bag.
+reader; the path markers and fixed frames are made and counted. /tf and the markers are counted,
+not made: no column of theirs is read without a bag.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from operator import attrgetter, itemgetter
 
 import numpy as np
 
-from ulpes_common import cdr_messages, topics
+from ulpes_common import topics
 
 
 def _time(ns: list[int]) -> np.ndarray:
@@ -91,38 +92,49 @@ class ColumnsOut:
 
     def __init__(self, graph, recorded: dict[str, str], listed: set[str],
                  publishers: dict[str, int]):
+        from ulpes_bringup.direct import Published
+
         self._graph = graph
         self._recorded, self._listed, self._publishers = recorded, listed, publishers
         self._states: list = []        # (ns, measurement, applied motor, applied muscle)
         self._references: list = []    # (ns, AssistCommand)
         self._inner: list = []         # (ns, InnerLoopOutput)
         self._interactions: list = []  # (ns, StepRecord, accepted)
-        self._diagnostics: list = []   # (ns, DiagnosticArray bytes)
-        self._cycles: list = []        # (ns, CycleReport bytes)
+        self._payloads: dict[str, list] = {topics.DIAGNOSTICS: [], topics.CYCLE_REPORT: []}
         self._counted: dict[str, list[int]] = {}  # topic: log times (ns) of its messages
+        self._latest_ns = 0  # the latest state's stamp: the recorder's /clock
+        # The few messages made as bytes, by the nodes' own encoders (direct.Published).
+        self._bytes = Published(self._sink, graph)
+
+    def _sink(self, topic: str):
+        """What ``Published`` hands a topic's bytes to: the payloads of /diagnostics and the
+        cycle reports (logged at their header stamps), the count of the path markers and the
+        fixed frames (logged at the latest /clock, as the recorder logs an unstamped message)."""
+        from ulpes_record.bag_sink import header_stamp_ns
+
+        if topic in self._payloads:
+            kept = self._payloads[topic]
+            return lambda data: kept.append((header_stamp_ns(data), data))
+        if topic in (topics.PATH_MARKERS, topics.ROBOT_DESCRIPTION, topics.TF_STATIC):
+            return lambda data: self._count(topic, self._latest_ns)
+        return None
 
     def _count(self, topic: str, ns: int) -> None:
         self._counted.setdefault(topic, []).append(ns)
 
     # ----- what the nodes publish (direct.Published's methods) ------------------------------
     def start(self) -> None:
-        self._count(topics.PATH_MARKERS, 0)
-        if self._graph.frames.every is not None:
-            self._count(topics.ROBOT_DESCRIPTION, 0)
-            self._count(topics.TF_STATIC, 0)
+        self._bytes.start()
 
     def state(self, ns: int, m, motor, muscle) -> None:
+        self._latest_ns = ns
         self._states.append((ns, m, motor, muscle))
 
     def reference(self, ns: int, a) -> None:
         self._references.append((ns, a))
 
     def cycle(self, ns: int, report) -> None:
-        self._cycles.append((ns, cdr_messages.encode_cycle_report(
-            ns, report.cycle, float(report.start_time), float(report.duration),
-            float(report.mean_assist), report.mean_assist_definition,
-            float(report.next_duration))))
-        self._count(topics.PATH_MARKERS, ns)
+        self._bytes.cycle(ns, report)
 
     def inner(self, ns: int, o) -> None:
         self._inner.append((ns, o))
@@ -135,17 +147,10 @@ class ColumnsOut:
         self._count(topics.VISUALIZATION_MARKERS, ns)
 
     def status(self, node: str, ns: int, answered: int, undecodable: dict) -> None:
-        from ulpes_bringup.direct import _OK, encode_diagnostic_array
-
-        self._diagnostics.append((ns, encode_diagnostic_array(ns, [(
-            _OK, f"ulpes_control: {node}", "lock-step", "",
-            {"answered_steps": answered, **undecodable})])))
+        self._bytes.status(node, ns, answered, undecodable)
 
     def plant_status(self, ns: int, level: int, values: dict) -> None:
-        from ulpes_bringup.direct import encode_diagnostic_array
-
-        self._diagnostics.append((ns, encode_diagnostic_array(ns, [(
-            level, "ulpes_sim: plant", "lock-step", "pybullet", values)])))
+        self._bytes.plant_status(ns, level, values)
 
     # ----- the columns ----------------------------------------------------------------------
     def _per_step_columns(self) -> dict[str, LazyColumns]:
@@ -226,7 +231,7 @@ class ColumnsOut:
         bag = RunColumns({"ulpes_sim.run": run_metadata(recorder, run_info),
                           "ulpes_sim.recording": recording}, scenario_yaml)
         per_step = self._per_step_columns()
-        payloads = {topics.DIAGNOSTICS: self._diagnostics, topics.CYCLE_REPORT: self._cycles}
+        payloads = self._payloads
         stamps = self._stamps()
         received = 0
         for topic in sorted(self._recorded):
