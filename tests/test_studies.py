@@ -49,7 +49,8 @@ def test_montecarlo_on_local_ray_writes_results_and_reuses_by_key(tmp_path):
     assert "max_ratio_after_Td" in res["runs"][1]["summary"]["analysis"]
     # --cross-check: a run made again on the graph, its metrics equal bit for bit
     assert res["cross_check"] == {"engine": "graph", "runs": 1, "equal": 1, "unequal": []}, log
-    assert "Checked on the graph: 1 of 1 runs" in (out / "results.md").read_text()
+    assert ("Checked on the graph: 1 of the study's runs" in (out / "results.md").read_text()
+            and "bit for bit in 1 of 1." in log)
     graph = json.loads((out / "runs" / "uptac" / "seed0-graph" / "summary.json").read_text())
     assert graph["experiment"]["engine"] == "graph"
     # same parameters: nothing runs again; another duration is another run (not run here)

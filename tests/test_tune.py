@@ -64,7 +64,7 @@ def test_a_study_interrupted_and_resumed_writes_every_output(tmp_path, processes
     check = held["cross_check"]
     assert (check["engine"], check["unequal"]) == ("direct", []) and check["equal"] >= 2
     md = (out / "results.md").read_text()
-    assert "the direct engine's metrics equal the graph's bit for bit" in md
+    assert "made again there; their metrics equal the graph's bit for bit in" in md
     assert "## Tuned gains" in md and "## Held out" in md and "0 (paper)" in md
     for name in ("convergence.png", "heldout.png"):
         assert (out / name).stat().st_size > 10_000

@@ -98,11 +98,11 @@ def test_a_cross_check_picks_ok_runs_spread_over_the_study_for_the_other_engine(
     result = engine.cross_check_result(jobs, summaries, picked, same)
     assert (result["engine"], result["runs"], result["equal"], result["unequal"]) == \
         ("graph", 3, 3, [])
-    assert "3 of 3 runs" in engine.cross_check_line(result)
+    assert "equal the direct engine's bit for bit in 3 of 3." in engine.cross_check_line(result)
     other = [dict(same[0]), {TAG: {"status": "ok"}, "metrics": {"m": -1}}, dict(same[2])]
     result = engine.cross_check_result(jobs, summaries, picked, other)
     assert result["equal"] == 2 and result["unequal"] == ["r2"]
-    assert "NOT in r2" in engine.cross_check_line(result)
+    assert "in 2 of 3 (not: r2)." in engine.cross_check_line(result)
     assert engine.cross_check_jobs(jobs, summaries, 0) == ([], [])
 
 

@@ -446,12 +446,12 @@ def cross_check_line(check: dict | None) -> str:
     """The sentence a study prints and writes with its results."""
     if not check:
         return ""
-    what = ("the graph's metrics equal the direct engine's" if check["engine"] == "graph"
-            else "the direct engine's metrics equal the graph's")
-    line = (f"Checked on the {check['engine']}: {check['equal']} of {check['runs']} runs, spread "
-            f"over the study, made again there: {what} bit for bit in {check['equal']}")
+    other = "direct engine" if check["engine"] == "graph" else "graph"
+    line = (f"Checked on the {check['engine']}: {check['runs']} of the study's runs, spread over "
+            f"it, made again there; their metrics equal the {other}'s bit for bit in "
+            f"{check['equal']} of {check['runs']}")
     if check["unequal"]:
-        line += f"; NOT in {', '.join(check['unequal'])}"
+        line += f" (not: {', '.join(check['unequal'])})"
     return line + "."
 
 

@@ -199,8 +199,8 @@ def main(argv=None, repo: Path | None = None) -> int:
           f"node{'s' * (nodes != 1)}). Statistics over the runs that finished ok; worst = the "
           "largest value. Seed k reproduces its run.", "",
           outcome_table(st), "", statistics_table(st), ""]
-    if check:
-        md[2:2] = [engine.cross_check_line(check), ""]
+    if check:  # after the paragraph that says how the study was made
+        md[4:4] = [engine.cross_check_line(check), ""]
     if bad:
         md += ["Runs that did not finish ok:", "",
                T.markdown_table(["law", "seed", "status", "reason", "run folder"],
