@@ -12,8 +12,10 @@
   study's analysis to the bag where it was written, and returns the summary: the tables need
   nothing else from the node.
 - ``--engine``: ``graph`` runs each run as a run_sim graph; ``direct`` runs the same models in
-  the task's own process with no middleware (``ulpes_bringup.direct``: the same bag and metrics,
-  held to the graph's by ``tests/test_direct_engine.py``).
+  the task's own process with no middleware (``ulpes_bringup.direct``: the same metrics and,
+  with ``--record``, bag, held to the graph's by ``tests/test_direct_engine.py``; without it the
+  analysis runs on the run's columns in memory). Ray keeps its workers, so a direct run pays
+  no start-up but its own (the laws it loads go with it).
 - :func:`run_jobs` submits a study's runs (all at once, or one at a time with ``serial``),
   prints one progress line (done/total, failures, ETA), turns a failed task into a failed run,
   and on Ctrl-C cancels the outstanding tasks (each stops its run_sim with SIGINT; force-killed
@@ -361,7 +363,7 @@ def add_arguments(ap, engine: str = DEFAULT_ENGINE) -> None:
                     help="run_sim --composition for every run (default: run_sim's own)")
     ap.add_argument("--engine", choices=ENGINES, default=engine,
                     help="graph: every run a ROS graph (run_sim); direct: the same models in "
-                         "the run's worker with no middleware, the same bag and metrics "
+                         "the run's worker with no middleware, the same metrics (and bag) "
                          f"(ulpes_bringup.direct; refused for real-time mode). Default: {engine}")
     ap.add_argument("--record", action="store_true",
                     help="with --engine direct: keep every run's bag, as the graph's runs do "

@@ -6,8 +6,9 @@ is stored in the run folder's ``summary.json``; a later study reuses the folder 
 and so every parameter, is the same (:func:`reusable`).
 
 ``RunSpec.engine``: ``graph`` (run_sim, the ROS graph) or ``direct`` (``ulpes_bringup.direct``:
-the same models in one process, no middleware, in this process: the same run folder, bag and
-metrics, equal to the graph's by contract, ``tests/test_direct_engine.py``). The engine is not
+the same models in one process, no middleware, in this process: the same run folder and metrics,
+equal to the graph's by contract, ``tests/test_direct_engine.py``; the bag only with
+``RunSpec.record``, else the analysis runs on the run's columns in memory). The engine is not
 part of the key: a direct run may reuse a graph run's folder; a graph run never reuses a direct
 one (the graph's result is what the direct engine is checked against).
 
