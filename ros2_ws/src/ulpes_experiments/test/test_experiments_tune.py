@@ -221,32 +221,39 @@ def optuna_study(url, name):
     return optuna.load_study(study_name=name, storage=tune.open_storage(url))
 
 
-def _fake_runs(stop=None):
-    """engine.run_jobs without runs: a job's summary from its gains (a toy bowl in log space;
-    kd above 300 diverges); KeyboardInterrupt at call ``stop`` (Ctrl-C during that batch)."""
-    calls = []
+def _toy_summary(gains, seed=0):
+    """A run's summary from its gains (a toy bowl in log space, scaled per seed; kd above 300
+    diverges)."""
+    err = (1e-4 * (1 + (math.log10(gains["ipd.kp"]) - 3) ** 2
+                   + (math.log10(gains["ipd.kd"]) - 1) ** 2)
+           * (1 + 0.5 * ((3 * (seed or 0)) % 4)))
+    return (_summary(status="diverged", reason="toy") if gains["ipd.kd"] > 300
+            else _summary(e=(err, err)))
+
+
+def _fake_runs(stop=None, calls=None):
+    """engine.run_jobs without runs (:func:`_toy_summary`); KeyboardInterrupt at call ``stop``
+    (Ctrl-C during that batch, or round). ``calls`` collects each call's job names."""
+    calls = [] if calls is None else calls
 
     def run_jobs(study, jobs, repo, **kw):
-        calls.append(len(jobs))
+        calls.append([job.name for job in jobs])
         if len(calls) == stop:
             raise KeyboardInterrupt
         out = []
         for job in jobs:
-            g = job.spec.overrides["inner_loop"]
-            err = 1e-4 * (1 + (math.log10(g["ipd.kp"]) - 3) ** 2
-                          + (math.log10(g["ipd.kd"]) - 1) ** 2)
-            s = (_summary(status="diverged", reason="toy") if g["ipd.kd"] > 300
-                 else _summary(e=(err, err)))
+            s = _toy_summary(job.spec.overrides["inner_loop"], job.spec.seed)
             s["run_folder"] = str(job.run_dir)
             out.append(s)
         return out
     return run_jobs
 
 
-def _tune(scenarios_dir, monkeypatch, out, *argv, stop=None):
+def _tune(scenarios_dir, monkeypatch, out, *argv, stop=None, calls=None):
     """tune.py's set-up and one law's study (ipd, batches of 2, the runs faked) into ``out``,
     with a new storage object (as a new process has); a KeyboardInterrupt ends it early. Returns
-    the record, the study (read from yet another storage object) and the progress text."""
+    the record, the study (read from yet another storage object) and the progress text. With
+    ``--prune``, rounds of one seed."""
     repo = scenarios_dir.parent
     args = tune.parser(repo).parse_args(["--laws", "ipd", "--out", str(out), *argv])
     ctx = tune.setup(args, repo)
@@ -255,7 +262,8 @@ def _tune(scenarios_dir, monkeypatch, out, *argv, stop=None):
     record = tune.open_record(ctx, args, path)
     tune.check_storage(ctx, args, record)
     ctx.batch, ctx.startup, ctx.stream = 2, 2, io.StringIO()
-    monkeypatch.setattr(tune.engine, "run_jobs", _fake_runs(stop))
+    ctx.round_seeds = 1
+    monkeypatch.setattr(tune.engine, "run_jobs", _fake_runs(stop, calls))
     try:
         tune.tune_law(ctx, "ipd", record, path)
     except KeyboardInterrupt:
@@ -331,6 +339,97 @@ def test_a_storage_holding_another_study_is_refused(tmp_path, monkeypatch, scena
                              "--resume", *shared)
     assert record["batch_size"] == 2 and len(study.trials) == 3
     assert tune.storage_problems({"tune-ipd": {}}, ["ipd"], {}, {"ipd": []}, True) == []
+
+
+PRUNED = ("--scenario", "case3", "--seeds", "4", "--prune")
+
+
+def test_a_pruned_trial_could_not_have_been_the_best(tmp_path, monkeypatch, scenarios_dir):
+    """--prune: seeds in rounds; a trial stops only when its worst score so far is already not
+    below the best told trial's, so on all its seeds it would not have been the best either;
+    it is PRUNED in the storage with its lower bound as its last intermediate value, and its
+    entry keeps the runs it made."""
+    calls: list = []
+    record, study, log = _tune(scenarios_dir, monkeypatch, tmp_path, "--trials", "16", *PRUNED,
+                               calls=calls)
+    obj = O.objective("funnel")
+    trials = record["trials"]
+    pruned = [t for t in trials if t.get("stopped")]
+    assert len(trials) == 16 and pruned and len(pruned) < 16
+    assert all(len(c) <= 2 for c in calls)  # a round: one seed of each live trial of the batch
+    assert sum(map(len, calls)) == sum(len(t["seeds"]) for t in trials) < 16 * 4
+    states = {t.number: t for t in study.trials}
+    for t in trials:
+        full = obj.over([obj.run(_toy_summary(t["gains"], k))["score"] for k in range(4)])
+        if not t.get("stopped"):
+            assert t["seeds"] == [0, 1, 2, 3] and t["score"] == pytest.approx(full)
+            assert states[t["number"]].state.name == "COMPLETE"
+            continue
+        st = t["stopped"]
+        assert t["status"] in ("pruned", "diverged")
+        assert t["seeds"] == [0, 1, 2, 3][:len(t["seeds"])]
+        assert len(t["per_seed"]) == len(t["seeds"]) < 4 and st["of"] == 4
+        assert t["score"] == st["bound"] == max(p["score"] for p in t["per_seed"]) <= full
+        assert st["bound"] >= st["best"] and full >= st["best"]
+        best = next(b for b in trials if b["number"] == st["best_trial"])
+        assert not best.get("stopped") and best["number"] < t["number"]
+        frozen = states[t["number"]]
+        assert frozen.state.name == "PRUNED" and frozen.value == t["score"]
+        assert frozen.intermediate_values[len(t["seeds"])] == t["score"]
+    assert tune.best_trial(trials)["score"] == min(
+        t["score"] for t in trials if not t.get("stopped") and t["status"] == "ok")
+    # a stopped trial whose run diverged counts as failed, as without --prune
+    n = sum(t["status"] == "pruned" for t in trials)
+    assert f"{n} pruned, {len(trials) - n - sum(t['status'] == 'ok' for t in trials)} failed" \
+        in log.splitlines()[-1]
+
+
+def test_a_pruned_study_stopped_mid_round_resumes_to_the_uninterrupted_one(
+        tmp_path, monkeypatch, scenarios_dir):
+    whole, wstudy, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "whole", "--trials", "10",
+                             *PRUNED)
+    for stop in (9, 14):
+        part = tmp_path / f"part{stop}"
+        _tune(scenarios_dir, monkeypatch, part, "--trials", "10", *PRUNED, stop=stop)
+        resumed, rstudy, _ = _tune(scenarios_dir, monkeypatch, part, "--trials", "10", *PRUNED,
+                                   "--resume")
+        assert resumed["trials"] == whole["trials"]
+        assert ([(t.state, t.intermediate_values) for t in rstudy.trials]
+                == [(t.state, t.intermediate_values) for t in wstudy.trials])
+    # a study made without --prune does not resume with it
+    _tune(scenarios_dir, monkeypatch, tmp_path / "plain", "--trials", "2", *PRUNED[:4])
+    with pytest.raises(ValueError, match="prune"):
+        _tune(scenarios_dir, monkeypatch, tmp_path / "plain", "--trials", "3", *PRUNED,
+              "--resume")
+
+
+def test_a_pruned_trial_in_results_json_is_added_to_the_storage_as_pruned(
+        tmp_path, monkeypatch, scenarios_dir):
+    whole, wstudy, _ = _tune(scenarios_dir, monkeypatch, tmp_path / "whole", "--trials", "10",
+                             *PRUNED)
+    old = tmp_path / "old"
+    old.mkdir()
+    tune.save(json.loads((tmp_path / "whole" / tune.RESULTS).read_text()), old / tune.RESULTS)
+    record, study, log = _tune(scenarios_dir, monkeypatch, old, "--trials", "10", *PRUNED,
+                               "--resume")
+    assert "10 trials of results.json added" in log and record["trials"] == whole["trials"]
+    assert [(t.state, t.value) for t in study.trials] == [(t.state, t.value)
+                                                           for t in wstudy.trials]
+
+
+def test_the_lower_bound_of_a_trials_score():
+    for name in ("funnel", "funnel_mean", "error"):
+        obj = O.objective(name)
+        full = [0.4, 2.0, 0.1, 1.0]
+        for k in range(1, 4):
+            assert obj.lower_bound(full[:k], 4) <= obj.over(full)
+        assert obj.lower_bound(full, 4) == obj.over(full)
+    assert O.objective("funnel").lower_bound([0.4, 2.0], 4) == 2.0
+    assert O.objective("funnel_mean").lower_bound([0.4, 2.0], 4) == pytest.approx(0.6)
+    with pytest.raises(ValueError):
+        O.objective("funnel").lower_bound([], 4)
+    assert tune.seed_rounds(range(5), 2) == [[0, 1], [2, 3], [4]]
+    assert tune.seed_rounds(range(3), 0) == [[0, 1, 2]]
 
 
 def test_the_progress_line():

@@ -123,6 +123,21 @@ class Objective:
         """The trial's score from its runs' scores (FAILED_SCORE if there are none)."""
         return self.aggregate(list(scores)) if scores else FAILED_SCORE
 
+    def lower_bound(self, scores: Sequence[float], total: int) -> float:
+        """The least score a trial can end with when ``scores`` are the first of its ``total``
+        runs' (every run scores 0 or more): the worst so far for a worst-seed objective, the
+        sum so far over ``total`` for a mean. Equal to :meth:`over` once all have run."""
+        scores = list(scores)
+        if not 0 < len(scores) <= total:
+            raise ValueError(f"{len(scores)} scores of {total} runs")
+        if len(scores) == total:
+            return self.over(scores)
+        if self.over_seeds == "worst":
+            return max(scores)
+        if self.over_seeds == "mean":
+            return sum(scores) / total
+        raise ValueError(f"objective {self.name}: no lower bound over {self.over_seeds!r}")
+
 
 _FORMULA = (f"min(E + {VIOLATION_WEIGHT:g}·V + {LIMIT_WEIGHT:g}·S, {SCORE_CAP:g}) per run; "
             "E = mean over joints of mean |e| after T_d / (μ_el∞ + μ_eu∞), V = share of the "

@@ -168,7 +168,7 @@ def space_record(space: Sequence[Dimension]) -> list[dict]:
 # ----- the record and resuming (pure) ---------------------------------------------------------
 #: config fields that must be equal for --resume (laws, --trials and the held-out may change)
 RESUME_KEYS = ("scenario", "scenario_sha256", "sets", "duration", "seeds", "objective",
-               "sampler_seed", "composition")
+               "sampler_seed", "composition", "prune")
 
 
 def new_record(config: Mapping) -> dict:
@@ -197,10 +197,16 @@ def save(record: Mapping, path: Path) -> None:
 
 def trial_record(law: str, number: int, point: Mapping[str, float], gains: Mapping[str, Any],
                  seeds: Sequence[int], summaries: Sequence[dict], obj: O.Objective,
-                 paper: bool = False, root: Path | None = None) -> dict:
+                 paper: bool = False, root: Path | None = None,
+                 stopped: Mapping | None = None) -> dict:
     """One trial's entry: its point and gains, per seed the run's score, status, reason and run
     folder (relative to ``root``, the study's folder, when inside it); the trial's score over the
-    seeds and its status (ok only if every seed was)."""
+    seeds and its status (ok only if every seed was).
+
+    ``stopped`` (``--prune``: :func:`stop_early`): the trial ran only ``seeds`` of its
+    ``stopped["of"]``; its score is then the least it could have ended with
+    (:meth:`Objective.lower_bound`), its status ``pruned`` (or its failed run's), and the entry
+    keeps ``stopped`` (of, bound, best, best_trial)."""
     per_seed = []
     for k, s in zip(seeds, summaries, strict=True):
         r = obj.run(s)
@@ -212,38 +218,58 @@ def trial_record(law: str, number: int, point: Mapping[str, float], gains: Mappi
                          "wall_time": exp.get("wall_time_total", exp.get("wall_time")),
                          "reused": bool(exp.get("reused"))})
     bad = [p for p in per_seed if p["status"] != "ok"]
-    return {"law": law, "number": int(number), "paper": bool(paper),
-            "params": {k: float(v) for k, v in point.items()}, "gains": plain(dict(gains)),
-            "seeds": [int(k) for k in seeds], "score": obj.over([p["score"] for p in per_seed]),
-            "status": bad[0]["status"] if bad else "ok",
-            "reason": "; ".join(f"seed {p['seed']}: {p['reason'] or p['status']}" for p in bad),
-            "per_seed": per_seed}
+    scores = [p["score"] for p in per_seed]
+    reasons = [f"seed {p['seed']}: {p['reason'] or p['status']}" for p in bad]
+    rec = {"law": law, "number": int(number), "paper": bool(paper),
+           "params": {k: float(v) for k, v in point.items()}, "gains": plain(dict(gains)),
+           "seeds": [int(k) for k in seeds], "score": obj.over(scores),
+           "status": bad[0]["status"] if bad else "ok", "reason": "; ".join(reasons),
+           "per_seed": per_seed}
+    if stopped:
+        rec["score"] = obj.lower_bound(scores, int(stopped["of"]))
+        rec["status"] = bad[0]["status"] if bad else "pruned"
+        rec["reason"] = "; ".join(reasons + [
+            f"stopped after {len(seeds)} of {stopped['of']} seeds: its score is at least "
+            f"{T.fmt(rec['score'])}, not below the best told trial's {T.fmt(stopped['best'])} "
+            f"(trial {stopped['best_trial']})"])
+        rec["stopped"] = plain(dict(stopped))
+    return rec
 
 
 # ----- progress -------------------------------------------------------------------------------
 class TrialProgress(engine.Progress):
-    """One line per law's study: ``tune uptac: 12/40 trials (10 resumed), 1 failed, best 0.0123
-    (trial 7), 5m10s, ETA 15m`` (ETA from the trials run in this invocation)."""
+    """One line per law's study: ``tune uptac: 12/40 trials (10 resumed), 5 pruned, 1 failed,
+    best 0.0123 (trial 7), 5m10s, ETA 15m`` (ETA from the trials run in this invocation; pruned:
+    stopped early by ``--prune``, shown when there are any)."""
 
     def __init__(self, law: str, total: int, stream=None, now=time.monotonic):
         super().__init__(f"tune {law}", total, stream, now)
         self.best: tuple[float, int] | None = None
+        self.pruned = 0
 
     def trial(self, rec: Mapping, resumed: bool = False, show: bool = True) -> None:
         if rec["status"] == "ok" and (self.best is None or rec["score"] < self.best[0]):
             self.best = (rec["score"], rec["number"])
-        if show:
+        pruned = rec["status"] == "pruned"
+        self.pruned += pruned
+        if show and pruned:
+            self.done += 1
+            self.show(f"   last: trial {rec['number']} pruned after "
+                      f"{len(rec['seeds'])}/{rec['stopped']['of']} seeds")
+        elif show:
             self.finished({TAG: {"status": rec["status"], "reason": rec["reason"],
                                  "reused": resumed}}, f"trial {rec['number']}")
         else:
             self.done += 1
             self.reused += resumed
-            self.failed += rec["status"] != "ok"
+            self.failed += rec["status"] not in ("ok", "pruned")
 
     def line(self) -> str:
         parts = [f"{self.study}: {self.done}/{self.total} trials"
-                 + (f" ({self.reused} resumed)" if self.reused else ""),
-                 f"{self.failed} failed",
+                 + (f" ({self.reused} resumed)" if self.reused else "")]
+        if self.pruned:
+            parts.append(f"{self.pruned} pruned")
+        parts += [f"{self.failed} failed",
                  "best —" if self.best is None else
                  f"best {T.fmt(self.best[0])} (trial {self.best[1]})",
                  T.duration_text(self.now() - self.t0)]
@@ -283,6 +309,8 @@ class Context:
     engine: str = "graph"             # the trials' (--engine); the held-out runs are the graph's
     storage_url: str = ""             # the studies' Optuna storage (storage_url(--storage))
     storage: Any = None               # ... opened (open_storage)
+    prune: bool = False               # --prune: a trial stops once it cannot be the best
+    round_seeds: int = 0              # ... after each round of this many seeds (recorded)
 
     def spec(self, law: str, gains: Mapping, seed: int, duration: float,
              engine: str | None = None) -> RunSpec:
@@ -403,32 +431,89 @@ def ask(study, dists: Mapping, seed: int, startup: int):
 
 def trial_attrs(rec: Mapping) -> dict:
     """The user attrs of a trial's entry (:func:`trial_record`)."""
-    return {k: plain(rec[k]) for k in TRIAL_ATTRS}
+    attrs = {k: plain(rec[k]) for k in TRIAL_ATTRS}
+    if rec.get("stopped"):
+        attrs["stopped"] = plain(rec["stopped"])
+    return attrs
 
 
 def tell(study, trial, rec: Mapping) -> None:
     """Tell ``rec`` (:func:`trial_record`): its attrs first (a finished trial takes none), then
-    its score, whatever its status (a failed run's worst score is a told value, as before)."""
+    its score, whatever its status (a failed run's worst score is a told value, as before); a
+    trial stopped early (``rec["stopped"]``) is told PRUNED: its value is then its last
+    reported one, the lower bound its entry scores (:func:`report_step`)."""
+    from optuna.trial import TrialState
+
     for k, v in trial_attrs(rec).items():
         trial.set_user_attr(k, v)
-    study.tell(trial, rec["score"])
+    if rec.get("stopped"):
+        study.tell(trial, state=TrialState.PRUNED)
+    else:
+        study.tell(trial, rec["score"])
+
+
+def report_step(study, trial, seeds_run: int, value: float) -> None:
+    """The trial's score so far (its lower bound) as Optuna's intermediate value at step
+    ``seeds_run`` (the dashboard plots it; TPE ranks a pruned trial by its last). A step a
+    stopped tuner reported already is left as it is."""
+    if seeds_run not in study._storage.get_trial(trial._trial_id).intermediate_values:
+        trial.report(float(value), int(seeds_run))
 
 
 def stored_trial(trial, law: str) -> dict:
     """The entry (:func:`trial_record`) of a told trial (an Optuna FrozenTrial)."""
     a = trial.user_attrs
-    return {"law": law, "number": trial.number, "paper": bool(a.get("paper")),
-            "params": dict(trial.params), "gains": a.get("gains", {}),
-            "seeds": a.get("seeds", []), "score": trial.value, "status": a.get("status", "ok"),
-            "reason": a.get("reason", ""), "per_seed": a.get("per_seed", [])}
+    rec = {"law": law, "number": trial.number, "paper": bool(a.get("paper")),
+           "params": dict(trial.params), "gains": a.get("gains", {}),
+           "seeds": a.get("seeds", []), "score": trial.value, "status": a.get("status", "ok"),
+           "reason": a.get("reason", ""), "per_seed": a.get("per_seed", [])}
+    if a.get("stopped"):
+        rec["stopped"] = a["stopped"]
+    return rec
+
+
+def told_states():
+    from optuna.trial import TrialState
+
+    return (TrialState.COMPLETE, TrialState.PRUNED)
 
 
 def stored_trials(study, law: str) -> list[dict]:
-    """The entries of the study's told trials (COMPLETE), in trial order."""
+    """The entries of the study's told trials (COMPLETE, or PRUNED by ``--prune``), in trial
+    order."""
+    return [stored_trial(t, law) for t in sorted(
+        study.get_trials(deepcopy=False, states=told_states()), key=lambda t: t.number)]
+
+
+def best_told(study):
+    """The study's told trial of the lowest score among those that ran every seed (COMPLETE;
+    the first on a tie), or None: the score a trial must be able to beat to go on
+    (:func:`stop_early`)."""
     from optuna.trial import TrialState
 
-    return [stored_trial(t, law) for t in sorted(
-        study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)]
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    return min(done, key=lambda t: (t.value, t.number)) if done else None
+
+
+def seed_rounds(seeds: Sequence[int], size: int) -> list[list[int]]:
+    """``seeds`` in rounds of ``size`` (the last may be shorter); one round when ``size`` < 1."""
+    seeds = list(seeds)
+    size = size if size >= 1 else len(seeds)
+    return [seeds[i:i + size] for i in range(0, len(seeds), size)]
+
+
+def stop_early(obj: O.Objective, scores: Sequence[float], total: int, best) -> dict | None:
+    """``--prune``'s rule: a trial whose first ``scores`` (of ``total`` runs) already bound its
+    score from below (:meth:`Objective.lower_bound`) at or above ``best``'s value (the best
+    told trial, :func:`best_told`) cannot become the best one, whatever its other runs give:
+    stop it (its ``stopped`` record: of, bound, best, best_trial). Else None: go on."""
+    if best is None or len(scores) >= total:
+        return None
+    bound = obj.lower_bound(scores, total)
+    if bound < best.value:
+        return None
+    return {"of": int(total), "bound": float(bound), "best": float(best.value),
+            "best_trial": int(best.number)}
 
 
 def merge_trials(trials: Sequence[Mapping], law: str, new: Sequence[Mapping]) -> list[dict]:
@@ -461,9 +546,15 @@ def add_recorded(study, recs: Sequence[Mapping], dists: Mapping) -> None:
     import optuna
 
     for rec in recs:
-        study.add_trial(optuna.trial.create_trial(params=rec["params"],
-                                                  distributions=dict(dists),
-                                                  value=rec["score"], user_attrs=trial_attrs(rec)))
+        if rec.get("stopped"):
+            study.add_trial(optuna.trial.create_trial(
+                state=optuna.trial.TrialState.PRUNED, params=rec["params"],
+                distributions=dict(dists), user_attrs=trial_attrs(rec), value=rec["score"],
+                intermediate_values={len(rec["seeds"]): rec["score"]}))
+        else:
+            study.add_trial(optuna.trial.create_trial(
+                params=rec["params"], distributions=dict(dists), value=rec["score"],
+                user_attrs=trial_attrs(rec)))
 
 
 def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
@@ -477,7 +568,8 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
     enqueued = inside(paper_point, space)
     study = open_study(ctx.storage, law, {
         "config": record["config"], "space": space_record(space), "batch_size": ctx.batch,
-        "n_startup_trials": ctx.startup, "sampler": sampler_text(ctx.sampler_seed, ctx.startup)})
+        "n_startup_trials": ctx.startup, "sampler": sampler_text(ctx.sampler_seed, ctx.startup),
+        **({"round_seeds": ctx.round_seeds} if ctx.prune else {})})
     notes = []
     if not study.get_trials(deepcopy=False):
         recorded = finished_trials(record, law)
@@ -509,19 +601,7 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
         asked = pending + [ask(study, dists, ctx.sampler_seed, ctx.startup)
                            for _ in range(max(0, n))]
         pending = []
-        gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
-        jobs = [engine.Job(f"{law}/trial{t.number}/seed{k}",
-                           ctx.spec(law, g, k, ctx.duration),
-                           ctx.out / "runs" / law / f"trial{t.number:03d}" / f"seed{k}",
-                           analyse=grid.run_analysis)
-                for t, g in zip(asked, gains, strict=True) for k in ctx.seeds]
-        summaries = engine.run_jobs(f"tune {law}", jobs, ctx.repo, reuse=ctx.reuse,
-                                    serial=ctx.serial, stream=ctx.stream, quiet=True)
-        n = len(ctx.seeds)
-        recs = [trial_record(law, t.number, t.params, g, ctx.seeds,
-                             summaries[i * n:(i + 1) * n], ctx.objective,
-                             paper=enqueued and t.number == 0, root=ctx.out)
-                for i, (t, g) in enumerate(zip(asked, gains, strict=True))]
+        recs = run_batch(ctx, law, study, asked, enqueued)
         for t, rec in zip(asked, recs, strict=True):
             tell(study, t, rec)
         told = stored_trials(study, law)
@@ -530,6 +610,40 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
         for rec in recs:
             progress.trial(rec)
     progress.close()
+
+
+def run_batch(ctx: Context, law: str, study, asked: Sequence, enqueued: bool) -> list[dict]:
+    """The entries of a batch's trials, each run on every tuning seed; with ``--prune`` the
+    seeds go in rounds (:func:`seed_rounds`), each trial's score so far is reported after each
+    round (:func:`report_step`), and a trial :func:`stop_early` stops runs no more seeds."""
+    space = ctx.spaces[law]
+    total = len(ctx.seeds)
+    gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
+    summaries: list[list[dict]] = [[] for _ in asked]
+    stopped: list[dict | None] = [None] * len(asked)
+    best = best_told(study) if ctx.prune else None
+    for seeds in seed_rounds(ctx.seeds, ctx.round_seeds if ctx.prune else total):
+        live = [i for i in range(len(asked)) if stopped[i] is None]
+        jobs = [engine.Job(f"{law}/trial{asked[i].number}/seed{k}",
+                           ctx.spec(law, gains[i], k, ctx.duration),
+                           ctx.out / "runs" / law / f"trial{asked[i].number:03d}" / f"seed{k}",
+                           analyse=grid.run_analysis)
+                for i in live for k in seeds]
+        if not jobs:
+            break
+        done = engine.run_jobs(f"tune {law}", jobs, ctx.repo, reuse=ctx.reuse,
+                               serial=ctx.serial, stream=ctx.stream, quiet=True)
+        for j, i in enumerate(live):
+            summaries[i] += done[j * len(seeds):(j + 1) * len(seeds)]
+            if ctx.prune:
+                scores = [ctx.objective.run(s)["score"] for s in summaries[i]]
+                report_step(study, asked[i], len(scores),
+                            ctx.objective.lower_bound(scores, total))
+                stopped[i] = stop_early(ctx.objective, scores, total, best)
+    return [trial_record(law, t.number, t.params, gains[i], ctx.seeds[:len(summaries[i])],
+                         summaries[i], ctx.objective, paper=enqueued and t.number == 0,
+                         root=ctx.out, stopped=stopped[i])
+            for i, t in enumerate(asked)]
 
 
 def heldout(ctx: Context, record: dict) -> dict:
@@ -698,14 +812,18 @@ def setup(args, repo: Path) -> Context:
                    composition=args.composition, serial=args.serial,
                    reuse=bool(args.reuse or args.resume), paper=paper, spaces=spaces,
                    holdout_seeds=hold, holdout_duration=hold_duration, random_draws=draws,
-                   engine=args.engine, storage_url=storage_url(args.storage, out.resolve()))
+                   engine=args.engine, storage_url=storage_url(args.storage, out.resolve()),
+                   prune=bool(args.prune))
 
 
 def config_of(ctx: Context, args) -> dict:
-    return {"scenario": ctx.scenario_name, "scenario_sha256": content_hash(ctx.base),
-            "sets": list(args.set), "duration": ctx.duration, "seeds": ctx.seeds,
-            "objective": ctx.objective.name, "sampler_seed": ctx.sampler_seed,
-            "composition": ctx.composition, "engine": ctx.engine}
+    config = {"scenario": ctx.scenario_name, "scenario_sha256": content_hash(ctx.base),
+              "sets": list(args.set), "duration": ctx.duration, "seeds": ctx.seeds,
+              "objective": ctx.objective.name, "sampler_seed": ctx.sampler_seed,
+              "composition": ctx.composition, "engine": ctx.engine}
+    if ctx.prune:  # only then: a study made before --prune existed resumes as it was
+        config["prune"] = True
+    return config
 
 
 def open_record(ctx: Context, args, path: Path) -> dict:
@@ -742,7 +860,7 @@ def check_storage(ctx: Context, args, record: dict) -> None:
     if problems:
         raise ValueError(f"cannot use the storage {ctx.storage_url}: " + "; ".join(problems))
     for law in ctx.laws:
-        for key in ("batch_size", "n_startup_trials"):
+        for key in ("batch_size", "n_startup_trials", "round_seeds"):
             if not record.get(key) and key in stored.get(study_name(law), {}):
                 record[key] = stored[study_name(law)][key]
     record["storage"] = {"url": ctx.storage_url,
@@ -774,6 +892,9 @@ def parser(repo: Path) -> argparse.ArgumentParser:
                          f"file (default: --out/{JOURNAL}) or an RDB URL (sqlite:///PATH, …)")
     ap.add_argument("--resume", action="store_true",
                     help="continue the studies in --storage (and --out's results)")
+    ap.add_argument("--prune", action="store_true",
+                    help="run a trial's seeds in rounds and stop it once its score so far "
+                         "shows it cannot beat the best told trial (its lower bound)")
     engine.add_arguments(ap, engine="direct")  # the search phase (issue 31)
     ap.set_defaults(composition="one-process")
     return ap
@@ -813,6 +934,10 @@ def main(argv=None, repo: Path | None = None) -> int:
         ctx.batch = int(record["batch_size"])
         record.setdefault("n_startup_trials", startup_trials(ctx.trials))
         ctx.startup = int(record["n_startup_trials"])
+        if ctx.prune:  # a round fills the slots a batch leaves (recorded, as the batch is)
+            record.setdefault("round_seeds", 1 if args.serial else max(
+                1, engine.free_slots() // ctx.batch))
+            ctx.round_seeds = int(record["round_seeds"])
         record["sampler"] = sampler_text(ctx.sampler_seed, ctx.startup)
         save(record, path)
         for law in ctx.laws:

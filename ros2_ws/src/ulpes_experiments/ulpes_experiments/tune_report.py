@@ -75,9 +75,11 @@ def tuning_table(ctx, record: Mapping, overlays: list[Path]) -> str:
         best = best_trial(trials)
         paper = next((t for t in trials if t.get("paper")), None)
         ok = sum(t["status"] == "ok" for t in trials)
+        pruned = sum(t["status"] == "pruned" for t in trials)
         rows.append([T.law_label(law), ", ".join(d.key.split(".", 1)[-1]
                                                  for d in ctx.spaces[law]),
-                     len(trials), f"{ok} ok, {len(trials) - ok} not",
+                     len(trials), f"{ok} ok, " + (f"{pruned} pruned, " if pruned else "")
+                     + f"{len(trials) - ok - pruned} not",
                      "—" if paper is None else T.fmt(paper["score"]),
                      "—" if best is None else f"{T.fmt(best['score'])} (trial {best['number']})",
                      "none: no trial finished ok" if best is None else gains_text(best["gains"]),
@@ -146,7 +148,15 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
           "searched; the funnels, the plant and the scenario are the same for every law.", "",
           *_storage_text(ctx, record),
           f"Objective `{obj.name}` (lower is better): {obj.formula}; over the seeds: the "
-          f"{obj.over_seeds}.", "", "## Tuned gains", "",
+          f"{obj.over_seeds}.", "",
+          *([f"`--prune`: a trial's seeds run in rounds of {record.get('round_seeds')}; after "
+             "each round a trial whose score so far bounds its score from below at or above "
+             "the best told trial's (the worst seed so far for a worst-seed objective, the sum "
+             "so far over the seeds for a mean: every run scores 0 or more) stops, as one that "
+             "could not have become the best whatever its other seeds give. It is told PRUNED "
+             "(its score here is that bound); every other trial ran all its seeds.", ""]
+            if ctx.prune else []),
+          "## Tuned gains", "",
           tuning_table(ctx, record, overlays), ""]
     if overlays:
         md += [f"Each overlay is a partial parameter file (the law and its gains): `python3 "
@@ -233,9 +243,14 @@ def plot_convergence(ctx, record: Mapping, path: Path) -> Path:
             continue
         ax.step(xs, best, where="post", color=f"C{i}", label=f"{T.law_label(law)} best so far")
         ok = [t for t in trials if t["status"] == "ok"]
-        bad = [t for t in trials if t["status"] != "ok"]
+        pruned = [t for t in trials if t["status"] == "pruned"]
+        bad = [t for t in trials if t["status"] not in ("ok", "pruned")]
         ax.plot([t["number"] for t in ok], [t["score"] for t in ok], "o", ms=3, alpha=0.5,
                 color=f"C{i}")
+        if pruned:
+            ax.plot([t["number"] for t in pruned], [t["score"] for t in pruned], "^", ms=3,
+                    alpha=0.35, color=f"C{i}",
+                    label=f"{T.law_label(law)}: pruned ({len(pruned)}), at the bound")
         if bad:
             ax.plot([t["number"] for t in bad], [t["score"] for t in bad], "x", ms=5,
                     color=f"C{i}", label=f"{T.law_label(law)}: not ok ({len(bad)})")
