@@ -4,7 +4,7 @@
                             --trials N [--seeds K] [--duration S] [--objective NAME] [--out DIR]
                             [--holdout-seeds M] [--holdout-first-seed F] [--holdout-duration S]
                             [--sampler-seed N] [--set NODE.PARAM=VALUE] [--storage URL]
-                            [--resume]
+                            [--resume] [--prune]
                             [--ray-address ADDR] [--serial] [--slots N] [--reuse]
                             [--engine direct|graph]
 
@@ -47,6 +47,11 @@ ends at a trial marked FAIL (the history after it differs). Trials in ``results.
 the storage (a study recorded before the storage, or another ``--storage``) are added to it as
 recorded. Ctrl-C cancels the runs in flight (the engine stops their graphs) and leaves no
 process behind.
+
+``--prune``: a batch's seeds run in rounds (``round_seeds``, recorded), and a trial whose score
+so far bounds its score from below at or above the best told trial's stops
+(:func:`stop_early`): it could not have become the best. It is told PRUNED, its bound reported
+as its intermediate value after each round; ``results.json`` keeps it with the runs it made.
 
 The trials run on the direct engine by default (``ulpes_bringup.direct``: the same models, bag
 and metrics without the middleware; ``--engine graph``: the graph); the held-out runs are always
