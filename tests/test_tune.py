@@ -210,3 +210,31 @@ def test_a_study_in_sqlite_and_a_second_one_refused(tmp_path):
     code, text = _study("tune.py", *TINY, "--trials", "2", "--storage", url, "--out",
                         tmp_path / "b")
     assert code == 2 and "already holds the study tune-uptac" in text, text
+
+
+def test_a_pruned_study_on_real_runs(tmp_path):
+    """--prune on Case 3 (4 seeds, rounds of the 2 slots): the trials it stops are PRUNED in the
+    storage with their bound after each round, the others ran every seed, and the report says
+    how many runs each law made."""
+    out = tmp_path / "prune"
+    argv = [a if a != "case1" else "case3" for a in TINY]
+    code, text = _study("tune.py", *argv, "--trials", "6", "--seeds", "4", "--prune",
+                        "--out", out)
+    assert code == 0, text
+    res = json.loads((out / "results.json").read_text())
+    assert res["config"]["prune"] is True and res["round_seeds"] == 2
+    stored = {t.number: t for t in _stored(str(out / "optuna.log"))}
+    made = 0
+    for t in res["trials"]:
+        frozen = stored[t["number"]]
+        made += len(t["seeds"])
+        assert sorted(frozen.intermediate_values) == list(range(2, len(t["seeds"]) + 1, 2))
+        if t.get("stopped"):
+            assert frozen.state.name == "PRUNED" and len(t["seeds"]) < 4
+            assert t["score"] == frozen.value >= t["stopped"]["best"]
+        else:
+            assert frozen.state.name == "COMPLETE" and t["seeds"] == [0, 1, 2, 3]
+            assert frozen.value == t["score"] == frozen.intermediate_values[4]
+    assert any(t.get("stopped") for t in res["trials"]), "nothing pruned: pick another study"
+    md = (out / "results.md").read_text()
+    assert f"Runs made: UPTAC {made} of 24" in md

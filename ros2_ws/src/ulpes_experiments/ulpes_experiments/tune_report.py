@@ -88,6 +88,18 @@ def tuning_table(ctx, record: Mapping, overlays: list[Path]) -> str:
                              "(trial 0)", "best score", "tuned gains", "overlay"], rows)
 
 
+def pruning_text(ctx, record: Mapping) -> str:
+    """Per law: the runs its trials made of trials × seeds (``--prune`` stops some early)."""
+    parts = []
+    for law in ctx.laws:
+        trials = finished_trials(record, law)
+        made = sum(len(t["seeds"]) for t in trials)
+        full = len(trials) * len(ctx.seeds)
+        if full:
+            parts.append(f"{T.law_label(law)} {made} of {full} ({100 * made / full:.0f} %)")
+    return ", ".join(parts)
+
+
 def _mr(d: Mapping | None) -> str:
     if not d or d.get("median") is None:
         return "—"
@@ -154,7 +166,8 @@ def report(ctx, record: Mapping, overlays: list[Path], figures: list[Path], wall
              "the best told trial's (the worst seed so far for a worst-seed objective, the sum "
              "so far over the seeds for a mean: every run scores 0 or more) stops, as one that "
              "could not have become the best whatever its other seeds give. It is told PRUNED "
-             "(its score here is that bound); every other trial ran all its seeds.", ""]
+             "(its score here is that bound); every other trial ran all its seeds. Runs made: "
+             + pruning_text(ctx, record) + ".", ""]
             if ctx.prune else []),
           "## Tuned gains", "",
           tuning_table(ctx, record, overlays), ""]
