@@ -367,7 +367,7 @@ def test_a_pruned_trial_could_not_have_been_the_best(tmp_path, monkeypatch, scen
             continue
         st = t["stopped"]
         assert t["status"] in ("pruned", "diverged")
-        assert t["seeds"] == [0, 1, 2, 3][:len(t["seeds"])]
+        assert t["seeds"] == sorted(set(t["seeds"])) and set(t["seeds"]) < {0, 1, 2, 3}
         assert len(t["per_seed"]) == len(t["seeds"]) < 4 and st["of"] == 4
         assert t["score"] == st["bound"] == max(p["score"] for p in t["per_seed"]) <= full
         assert st["bound"] >= st["best"] and full >= st["best"]
@@ -376,6 +376,8 @@ def test_a_pruned_trial_could_not_have_been_the_best(tmp_path, monkeypatch, scen
         frozen = states[t["number"]]
         assert frozen.state.name == "PRUNED" and frozen.value == t["score"]
         assert frozen.intermediate_values[len(t["seeds"])] == t["score"]
+    # the toy's worst seed is 1 (then 2, 3, 0): once a trial has run every seed, it goes first
+    assert all(1 in t["seeds"] for t in pruned)
     assert tune.best_trial(trials)["score"] == min(
         t["score"] for t in trials if not t.get("stopped") and t["status"] == "ok")
     # a stopped trial whose run diverged counts as failed, as without --prune
@@ -429,6 +431,11 @@ def test_the_lower_bound_of_a_trials_score():
     with pytest.raises(ValueError):
         O.objective("funnel").lower_bound([], 4)
     assert tune.seed_rounds(range(5), 2) == [[0, 1], [2, 3], [4]]
+    # worst first: by mean rank over the trials that ran every seed (ties in seed order)
+    told = [{"per_seed": [{"seed": k, "score": s} for k, s in enumerate(scores)]}
+            for scores in ([1.0, 3.0, 2.0, 0.5], [1.0, 2.0, 4.0, 0.1], [9.0])]
+    assert tune.seed_order([0, 1, 2, 3], told) == [1, 2, 0, 3]
+    assert tune.seed_order([0, 1, 2, 3], told[2:]) == [0, 1, 2, 3]
     assert tune.seed_rounds(range(3), 0) == [[0, 1, 2]]
 
 

@@ -48,7 +48,8 @@ the storage (a study recorded before the storage, or another ``--storage``) are 
 recorded. Ctrl-C cancels the runs in flight (the engine stops their graphs) and leaves no
 process behind.
 
-``--prune``: a batch's seeds run in rounds (``round_seeds``, recorded), and a trial whose score
+``--prune``: a batch's seeds run in rounds (``round_seeds``, recorded), the seed that scored
+worst in the finished trials first (:func:`seed_order`), and a trial whose score
 so far bounds its score from below at or above the best told trial's stops
 (:func:`stop_early`): it could not have become the best. It is told PRUNED, its bound reported
 as its intermediate value after each round; ``results.json`` keeps it with the runs it made.
@@ -477,10 +478,14 @@ def stored_trial(trial, law: str) -> dict:
     return rec
 
 
-def told_states():
+def optuna_state(name: str):
     from optuna.trial import TrialState
 
-    return (TrialState.COMPLETE, TrialState.PRUNED)
+    return TrialState[name]
+
+
+def told_states():
+    return (optuna_state("COMPLETE"), optuna_state("PRUNED"))
 
 
 def stored_trials(study, law: str) -> list[dict]:
@@ -505,6 +510,26 @@ def seed_rounds(seeds: Sequence[int], size: int) -> list[list[int]]:
     seeds = list(seeds)
     size = size if size >= 1 else len(seeds)
     return [seeds[i:i + size] for i in range(0, len(seeds), size)]
+
+
+def seed_order(seeds: Sequence[int], told: Sequence[Mapping]) -> list[int]:
+    """``seeds`` in the order ``--prune`` runs them: the seed that scored worst in the told
+    trials that ran every seed (``told``: their entries) first. Each such trial ranks its seeds by
+    score (0: its best, ties by seed); the seeds go by falling mean rank, ties in seed order. With
+    none told, as given. The order changes no finished trial's score (the objectives are a worst
+    or a mean), only how soon :func:`stop_early` can stop a bad one; it depends on the told
+    trials alone, so a resumed batch runs its seeds in the order it did."""
+    seeds = [int(k) for k in seeds]
+    rank = dict.fromkeys(seeds, 0.0)
+    n = 0
+    for t in told:
+        score = {int(p["seed"]): p["score"] for p in t.get("per_seed", [])}
+        if set(score) != set(seeds):
+            continue
+        for r, k in enumerate(sorted(seeds, key=lambda k: (score[k], k))):
+            rank[k] += r
+        n += 1
+    return sorted(seeds, key=lambda k: (-rank[k], k)) if n else seeds
 
 
 def stop_early(obj: O.Objective, scores: Sequence[float], total: int, best) -> dict | None:
@@ -619,15 +644,22 @@ def tune_law(ctx: Context, law: str, record: dict, path: Path) -> None:
 
 def run_batch(ctx: Context, law: str, study, asked: Sequence, enqueued: bool) -> list[dict]:
     """The entries of a batch's trials, each run on every tuning seed; with ``--prune`` the
-    seeds go in rounds (:func:`seed_rounds`), each trial's score so far is reported after each
-    round (:func:`report_step`), and a trial :func:`stop_early` stops runs no more seeds."""
+    seeds go worst first (:func:`seed_order`) in rounds (:func:`seed_rounds`), each trial's
+    score so far is reported after each round (:func:`report_step`), and a trial
+    :func:`stop_early` stops runs no more seeds."""
     space = ctx.spaces[law]
     total = len(ctx.seeds)
     gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
     summaries: list[list[dict]] = [[] for _ in asked]
     stopped: list[dict | None] = [None] * len(asked)
     best = best_told(study) if ctx.prune else None
-    for seeds in seed_rounds(ctx.seeds, ctx.round_seeds if ctx.prune else total):
+    order = list(ctx.seeds)
+    if ctx.prune:
+        order = seed_order(ctx.seeds, [stored_trial(t, law) for t in study.get_trials(
+            deepcopy=False, states=(optuna_state("COMPLETE"),))])
+    ran: list[int] = []
+    for seeds in seed_rounds(order, ctx.round_seeds if ctx.prune else total):
+        ran += seeds
         live = [i for i in range(len(asked)) if stopped[i] is None]
         jobs = [engine.Job(f"{law}/trial{asked[i].number}/seed{k}",
                            ctx.spec(law, gains[i], k, ctx.duration),
@@ -645,10 +677,14 @@ def run_batch(ctx: Context, law: str, study, asked: Sequence, enqueued: bool) ->
                 report_step(study, asked[i], len(scores),
                             ctx.objective.lower_bound(scores, total))
                 stopped[i] = stop_early(ctx.objective, scores, total, best)
-    return [trial_record(law, t.number, t.params, gains[i], ctx.seeds[:len(summaries[i])],
-                         summaries[i], ctx.objective, paper=enqueued and t.number == 0,
-                         root=ctx.out, stopped=stopped[i])
-            for i, t in enumerate(asked)]
+    recs = []
+    for i, t in enumerate(asked):  # an entry lists its runs by seed, whatever the order run
+        runs = sorted(zip(ran, summaries[i]), key=lambda r: r[0])
+        recs.append(trial_record(law, t.number, t.params, gains[i], [k for k, _ in runs],
+                                 [s for _, s in runs], ctx.objective,
+                                 paper=enqueued and t.number == 0, root=ctx.out,
+                                 stopped=stopped[i]))
+    return recs
 
 
 def heldout(ctx: Context, record: dict) -> dict:
