@@ -679,7 +679,8 @@ def run_batch(ctx: Context, law: str, study, asked: Sequence, enqueued: bool) ->
                 stopped[i] = stop_early(ctx.objective, scores, total, best)
     recs = []
     for i, t in enumerate(asked):  # an entry lists its runs by seed, whatever the order run
-        runs = sorted(zip(ran, summaries[i]), key=lambda r: r[0])
+        runs = sorted(zip(ran[:len(summaries[i])], summaries[i], strict=True),
+                      key=lambda r: r[0])
         recs.append(trial_record(law, t.number, t.params, gains[i], [k for k, _ in runs],
                                  [s for _, s in runs], ctx.objective,
                                  paper=enqueued and t.number == 0, root=ctx.out,
