@@ -478,14 +478,10 @@ def stored_trial(trial, law: str) -> dict:
     return rec
 
 
-def optuna_state(name: str):
+def told_states():
     from optuna.trial import TrialState
 
-    return TrialState[name]
-
-
-def told_states():
-    return (optuna_state("COMPLETE"), optuna_state("PRUNED"))
+    return (TrialState.COMPLETE, TrialState.PRUNED)
 
 
 def stored_trials(study, law: str) -> list[dict]:
@@ -495,14 +491,17 @@ def stored_trials(study, law: str) -> list[dict]:
         study.get_trials(deepcopy=False, states=told_states()), key=lambda t: t.number)]
 
 
-def best_told(study):
-    """The study's told trial of the lowest score among those that ran every seed (COMPLETE;
-    the first on a tie), or None: the score a trial must be able to beat to go on
-    (:func:`stop_early`)."""
+def complete_trials(study) -> list:
+    """The study's told trials that ran every seed (COMPLETE)."""
     from optuna.trial import TrialState
 
-    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    return min(done, key=lambda t: (t.value, t.number)) if done else None
+    return study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+
+
+def best_told(complete) -> Any:
+    """The trial of the lowest score among ``complete`` (:func:`complete_trials`; the first on a
+    tie), or None: the score a trial must be able to beat to go on (:func:`stop_early`)."""
+    return min(complete, key=lambda t: (t.value, t.number)) if complete else None
 
 
 def seed_rounds(seeds: Sequence[int], size: int) -> list[list[int]]:
@@ -652,11 +651,11 @@ def run_batch(ctx: Context, law: str, study, asked: Sequence, enqueued: bool) ->
     gains = [gains_of(t.params, space, ctx.paper[law]) for t in asked]
     summaries: list[list[dict]] = [[] for _ in asked]
     stopped: list[dict | None] = [None] * len(asked)
-    best = best_told(study) if ctx.prune else None
-    order = list(ctx.seeds)
+    best, order = None, list(ctx.seeds)
     if ctx.prune:
-        order = seed_order(ctx.seeds, [stored_trial(t, law) for t in study.get_trials(
-            deepcopy=False, states=(optuna_state("COMPLETE"),))])
+        complete = complete_trials(study)
+        best = best_told(complete)
+        order = seed_order(ctx.seeds, [stored_trial(t, law) for t in complete])
     ran: list[int] = []
     for seeds in seed_rounds(order, ctx.round_seeds if ctx.prune else total):
         ran += seeds
